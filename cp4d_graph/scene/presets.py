@@ -1,0 +1,94 @@
+"""The speed/accuracy presets: one name maps to every solver's and the renderer's settings.
+
+A scene picks ``preset: draft | standard | high`` for everything, or separately
+``preset: {simulate: standard, render: draft}``.  The loader expands the names into
+these per-section settings (overridable key by key under ``settings:`` in the scene
+file), and every node reads only its own section, so a change of the render preset
+recomputes only ``render``.
+
+Meaning of the keys (units in brackets):
+
+lift
+  ``gaussians_per_object``: Gaussians sampled on/in each analytic or mesh object for rendering.
+  ``rigid_particles``: contact/inertia particles per rigid body (the paper's contact particles).
+mpm
+  ``cells_across``: grid cells across the smallest MPM object (sets dx).
+  ``particles_per_cell_axis``: particles per cell along each axis (2 -> 8 per cell).
+  ``cfl``: max particle speed * dt / dx.  ``substep_budget``: max substeps per frame.
+pbd
+  ``particles_across``: fluid particles across the smallest fluid object (sets the radius).
+  ``iterations``: density-constraint iterations per substep.  ``substeps``: substeps per
+  frame at 30 fps (scaled with the frame rate).  ``max_particles``: emitter budget.
+rigid
+  ``substeps``: substeps per frame at 30 fps (at least; the solver adds more against
+  tunnelling).  ``iterations``: sequential-impulse iterations.
+render
+  ``resolution_scale``: factor on every camera's width and height.
+  ``frame_stride``: render every n-th simulated frame in the reference video.
+background (set by the *simulate* preset: the background is built by ``compose``, and a
+render-preset change must recompute only ``render``)
+  ``ground_gaussians_per_axis``: ground-plane Gaussians per side.  ``sky_gaussians``.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+PRESET_NAMES = ("draft", "standard", "high")
+SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background")
+# Which part of `preset:` sets each section.
+SECTION_PRESET = {
+    "lift": "simulate",
+    "mpm": "simulate",
+    "pbd": "simulate",
+    "rigid": "simulate",
+    "render": "render",
+    "background": "simulate",
+}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "draft": {
+        "lift": {"gaussians_per_object": 1500, "rigid_particles": 400},
+        "mpm": {"cells_across": 6, "particles_per_cell_axis": 2, "cfl": 0.5, "substep_budget": 400},
+        "pbd": {"particles_across": 8, "iterations": 3, "substeps": 2, "max_particles": 4000},
+        "rigid": {"substeps": 8, "iterations": 8},
+        "render": {"resolution_scale": 0.5, "frame_stride": 1},
+        "background": {"ground_gaussians_per_axis": 48, "sky_gaussians": 600},
+    },
+    "standard": {
+        "lift": {"gaussians_per_object": 6000, "rigid_particles": 1500},
+        "mpm": {
+            "cells_across": 12,
+            "particles_per_cell_axis": 2,
+            "cfl": 0.4,
+            "substep_budget": 2000,
+        },
+        "pbd": {"particles_across": 14, "iterations": 5, "substeps": 4, "max_particles": 40000},
+        "rigid": {"substeps": 16, "iterations": 12},
+        "render": {"resolution_scale": 1.0, "frame_stride": 1},
+        "background": {"ground_gaussians_per_axis": 96, "sky_gaussians": 2000},
+    },
+    "high": {
+        "lift": {"gaussians_per_object": 20000, "rigid_particles": 4000},
+        "mpm": {
+            "cells_across": 24,
+            "particles_per_cell_axis": 2,
+            "cfl": 0.3,
+            "substep_budget": 8000,
+        },
+        "pbd": {"particles_across": 24, "iterations": 8, "substeps": 8, "max_particles": 200000},
+        "rigid": {"substeps": 32, "iterations": 20},
+        "render": {"resolution_scale": 2.0, "frame_stride": 1},
+        "background": {"ground_gaussians_per_axis": 192, "sky_gaussians": 5000},
+    },
+}
+
+
+def resolve(simulate: str, render: str, overrides: dict[str, dict[str, Any]] | None = None) -> dict:
+    """Settings for every section from the two preset names plus per-key overrides."""
+    names = {"simulate": simulate, "render": render}
+    out = {s: copy.deepcopy(PRESETS[names[SECTION_PRESET[s]]][s]) for s in SECTIONS}
+    for section, values in (overrides or {}).items():
+        out[section].update(values)
+    return out
