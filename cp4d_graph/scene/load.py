@@ -87,6 +87,19 @@ class _Checker:
         return value
 
     # -- scalars
+    def _get(self, d: dict, key: str, path: tuple, default: Any) -> tuple[bool, Any]:
+        """(present in the file, value): the default when absent, an issue when required.
+        An explicit null counts as absent only where the default is None."""
+        if key in d and d[key] is None and default is not None:
+            self.error(path + (key,), "must not be null")
+            return False, None
+        if key in d and d[key] is not None:
+            return True, d[key]
+        if key not in d and default is _MISSING:
+            self.error(path, f"missing required key {key!r}")
+            return False, None
+        return False, None if default is _MISSING else default
+
     def number(
         self,
         d: dict,
@@ -102,14 +115,9 @@ class _Checker:
         why: str = "",
     ) -> Any:
         p = path + (key,)
-        if key not in d:
-            if default is _MISSING:
-                self.error(path, f"missing required key {key!r}")
-                return None
-            return default
-        v = d[key]
-        if v is None and default is None:
-            return None
+        found, v = self._get(d, key, path, default)
+        if not found or v is None:
+            return v
         kind = "an integer" if integer else "a number"
         if (
             isinstance(v, bool)
@@ -139,14 +147,9 @@ class _Checker:
         self, d: dict, key: str, path: tuple, n: int, default: Any = _MISSING, *, lo=None, hi=None
     ):
         p = path + (key,)
-        if key not in d:
-            if default is _MISSING:
-                self.error(path, f"missing required key {key!r}")
-                return None
-            return default
-        v = d[key]
-        if v is None and default is None:
-            return None
+        found, v = self._get(d, key, path, default)
+        if not found or v is None:
+            return v
         ok = isinstance(v, list) and len(v) == n
         ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
         if not ok:
@@ -162,12 +165,9 @@ class _Checker:
 
     def choice(self, d: dict, key: str, path: tuple, options: tuple, default: Any = _MISSING):
         p = path + (key,)
-        if key not in d:
-            if default is _MISSING:
-                self.error(path, f"missing required key {key!r}")
-                return None
-            return default
-        v = d[key]
+        found, v = self._get(d, key, path, default)
+        if not found:
+            return v
         if v not in options:
             hint = difflib.get_close_matches(str(v), [str(o) for o in options], n=1)
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
@@ -185,12 +185,9 @@ class _Checker:
         return v
 
     def string(self, d: dict, key: str, path: tuple, default: Any = _MISSING) -> Any:
-        if key not in d:
-            if default is _MISSING:
-                self.error(path, f"missing required key {key!r}")
-                return None
-            return default
-        v = d[key]
+        found, v = self._get(d, key, path, default)
+        if not found:
+            return v
         if not isinstance(v, str):
             self.error(path + (key,), f"must be a string (got {_show(v)})")
             return None
