@@ -1,0 +1,197 @@
+"""The node contract: one declaration per pipeline step.
+
+A node is a pure function of (the scene parameters it declares, its inputs' artifacts).
+It is declared once with :func:`node`::
+
+    @node("simulate", version="2",
+          params={"alpha": "heat.alpha", "dt": param("heat.dt", default="auto")},
+          inputs={"grid": "grid", "u0": "initial"})
+    def simulate(ctx: NodeContext, grid: xr.Dataset, u0: xr.Dataset, *, alpha, dt):
+        ...
+        return xr.Dataset(...)            # or Artifact(data=..., meta=..., files=...)
+
+``params`` maps a keyword argument to a dotted path into the scene's parameter mapping
+(``"heat.alpha"`` is ``scene["heat"]["alpha"]``); only those values enter the key.
+``inputs`` maps a keyword argument to the name of another node of the pipeline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_MISSING = object()
+
+
+@dataclass(frozen=True)
+class Param:
+    """A scene parameter read by a node.
+
+    ``path`` is dotted into the scene mapping. Without a ``default`` the parameter is
+    required. ``file=True`` means the value is a path relative to the scene file: the node
+    receives the resolved absolute :class:`~pathlib.Path`, and the key hashes the file's
+    bytes, so editing the file recomputes the node.
+    """
+
+    path: str
+    default: Any = _MISSING
+    file: bool = False
+
+    @property
+    def required(self) -> bool:
+        return self.default is _MISSING
+
+
+def param(path: str, default: Any = _MISSING, *, file: bool = False) -> Param:
+    """Declare a parameter read at dotted ``path`` (optionally with a default)."""
+    return Param(path, default, file)
+
+
+@dataclass
+class Artifact:
+    """What a node returns when a bare ``xarray.Dataset`` is not enough.
+
+    ``data``: an ``xarray.Dataset``, or named arrays ``{name: array}`` /
+    ``{name: (dims, array)}`` / ``{name: (dims, array, attrs)}``.
+    ``meta``: JSON-serialisable metadata, stored in the group's attrs under ``meta``.
+    ``files``: side files (videos, images) already written under ``ctx.files_dir``;
+    they are published with the group (``<group>/files/``) and covered by its checksum.
+    """
+
+    data: Any
+    meta: dict[str, Any] = field(default_factory=dict)
+    files: Sequence[str] = ()
+
+    def dataset(self):
+        import xarray as xr
+
+        if isinstance(self.data, xr.Dataset):
+            return self.data
+        if not isinstance(self.data, Mapping):
+            raise TypeError(
+                f"Artifact.data must be an xarray.Dataset or a mapping of arrays, got "
+                f"{type(self.data).__qualname__}"
+            )
+        variables = {}
+        for name, value in self.data.items():
+            if isinstance(value, tuple):
+                variables[name] = value
+            else:
+                arr = np.asarray(value)
+                variables[name] = (tuple(f"{name}_dim{i}" for i in range(arr.ndim)), arr)
+        return xr.Dataset(variables)
+
+
+@dataclass(frozen=True)
+class NodeContext:
+    """What a running node may use besides its parameters and inputs.
+
+    ``scene``: the scene name. ``scene_dir``: the directory of the scene file (resolve the
+    scene's relative paths against it; ``file=True`` params are already resolved).
+    ``key``: this evaluation's cache key. ``seed``: a 63-bit seed derived from the key,
+    the only source of randomness a node may use (see :meth:`rng`). ``store``: the
+    artifact store's root (read-only use). ``files_dir``: an empty staging directory for
+    side files, published atomically with the artifact. ``numba_threads``: the thread
+    budget of this task (already applied with ``numba.set_num_threads``).
+    """
+
+    scene: str
+    scene_dir: Path
+    key: str
+    seed: int
+    store: str
+    files_dir: Path
+    numba_threads: int = 1
+
+    def rng(self) -> np.random.Generator:
+        """A numpy generator seeded from the node's key: bit-identical on recompute."""
+        return np.random.default_rng(self.seed)
+
+    def file(self, name: str) -> Path:
+        """Path for a side file ``name`` in the staging directory (parents created)."""
+        path = self.files_dir / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
+
+
+@dataclass(frozen=True)
+class Node:
+    """A declared pipeline step. Call :meth:`run` through the engine, not directly."""
+
+    name: str
+    version: str
+    fn: Callable[..., Any]
+    params: Mapping[str, Param]
+    inputs: Mapping[str, str]
+    libs: tuple[str, ...] = ()
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name or self.name.startswith((".", "_")):
+            raise ValueError(
+                f"node name {self.name!r}: must be non-empty, without '/', and not start "
+                "with '.' or '_' (those prefixes are reserved by the store)"
+            )
+        clash = set(self.params) & set(self.inputs)
+        if clash:
+            raise ValueError(f"node {self.name!r}: {sorted(clash)} are both params and inputs")
+
+    def __call__(self, ctx: NodeContext, **kwargs: Any) -> Any:
+        return self.fn(ctx, **kwargs)
+
+    def __reduce__(self):
+        # Pickled by reference to the module attribute holding the decorated node, so
+        # distributed workers import the node rather than receive a copy of it.
+        return (_load_node, (self.fn.__module__, self.fn.__qualname__))
+
+
+def _load_node(module: str, qualname: str) -> Node:
+    import importlib
+
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    if not isinstance(obj, Node):
+        raise TypeError(f"{module}.{qualname} is not a declared node")
+    return obj
+
+
+def node(
+    name: str,
+    *,
+    version: str,
+    params: Mapping[str, str | Param] | Sequence[str] = (),
+    inputs: Mapping[str, str] | Sequence[str] = (),
+    libs: Sequence[str] = (),
+) -> Callable[[Callable[..., Any]], Node]:
+    """Declare a node (decorator). See the module docstring for an example.
+
+    ``params``: ``{kwarg: "dotted.path" | param(...)}``, or a list of dotted paths (then
+    the kwarg is the last path component). ``inputs``: ``{kwarg: node_name}`` or a list
+    of node names (kwarg = node name). ``libs``: extra libraries whose major.minor
+    version enters the key (numba, numpy and torch always do).
+    """
+    if isinstance(params, str) or isinstance(inputs, str):
+        raise TypeError(f"node {name!r}: params and inputs take a mapping or a list, not a str")
+    if not isinstance(params, Mapping):
+        params = {p.rsplit(".", 1)[-1]: p for p in params}
+    if not isinstance(inputs, Mapping):
+        inputs = {i: i for i in inputs}
+    declared = {k: v if isinstance(v, Param) else Param(v) for k, v in params.items()}
+
+    def wrap(fn: Callable[..., Any]) -> Node:
+        return Node(
+            name=name,
+            version=str(version),
+            fn=fn,
+            params=declared,
+            inputs=dict(inputs),
+            libs=tuple(libs),
+            doc=(fn.__doc__ or "").strip(),
+        )
+
+    return wrap

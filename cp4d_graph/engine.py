@@ -1,0 +1,515 @@
+"""Planning and executing a build: one Dask graph over (scene x node).
+
+``plan`` resolves every (scene, stage) to a key without touching any data: a committed
+key is a hit and gets no task at all. Misses become tasks, deduplicated by key (two
+scenes that share a stage's inputs and parameters share one computation). Tasks pass
+only small :class:`TaskResult` records; data flows through the store.
+"""
+
+from __future__ import annotations
+
+import resource
+import socket
+import sys
+import time
+import traceback
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+from solvers.errors import ConfigError
+
+from .events import CacheEvent, EventKind, MissReason, explain_miss
+from .index import StageRecord, StageStatus, read_index, update_index
+from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
+from .contract import _MISSING, Artifact, Node, NodeContext
+from .pipeline import Pipeline, Scene, SceneFailure, lookup
+from .store import ArtifactStore, CorruptArtifactError, MissingArtifactError, _sha256_file, to_jsonable
+from .threads import ThreadPlan, apply_numba_threads, plan_threads
+
+
+@dataclass
+class TaskSpec:
+    """Everything a worker needs to (re)compute one key: picklable, small."""
+
+    scene: str
+    scene_dir: str
+    node: Node
+    key: str
+    params: dict[str, Any]
+    parts: dict[str, Any]
+    inputs: dict[str, TaskSpec]
+    store: str
+    numba_threads: int = 1
+
+    @property
+    def tkey(self) -> str:
+        return f"{self.node.name}-{self.key}"
+
+
+@dataclass
+class TaskResult:
+    node: str
+    key: str
+    status: StageStatus
+    executed: bool = False
+    wall_time_s: float | None = None
+    error: dict[str, Any] | None = None
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+def error_record(exc: BaseException, node: str) -> dict[str, Any]:
+    """Type, message, failing node, traceback, and a solver error's location fields."""
+    rec = {
+        "type": type(exc).__name__,
+        "message": str(exc),
+        "node": node,
+        "traceback": "".join(traceback.format_exception(exc))[-4000:],
+    }
+    for f in ("solver", "frame", "substep", "object", "particle", "body"):
+        if getattr(exc, f, None) is not None:
+            rec[f] = getattr(exc, f)
+    return rec
+
+
+def seed_of(key: str) -> int:
+    """A 63-bit seed derived from a key (the only randomness a node may use)."""
+    return int(key[:16], 16) & ((1 << 63) - 1)
+
+
+# --------------------------------------------------------------------------- worker side
+def _load_input(store: ArtifactStore, spec: TaskSpec, events: list[dict[str, Any]]):
+    try:
+        return store.open(spec.node.name, spec.key)
+    except CorruptArtifactError as exc:
+        store.quarantine(spec.node.name, spec.key, str(exc))
+        print(f"cp4d: {exc}; moved aside, recomputing", file=sys.stderr)
+        events.append(
+            CacheEvent(
+                EventKind.CORRUPT_RECOMPUTE, spec.scene, spec.node.name, spec.key,
+                MissReason.CORRUPT, exc.detail,
+            ).to_json()
+        )
+    except MissingArtifactError:
+        pass  # quarantined or removed by someone else meanwhile: recompute
+    compute(spec, events)
+    return store.open(spec.node.name, spec.key)
+
+
+def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
+    """Compute and commit one key (inputs loaded, verified, recomputed if corrupt).
+
+    Returns whether this call executed the node (False: someone committed it first).
+    """
+    events = [] if events is None else events
+    store = ArtifactStore(spec.store)
+    name = spec.node.name
+    with store.lock(f"{name}-{spec.key}"):
+        if store.has(name, spec.key):
+            return False
+        inputs = {arg: _load_input(store, up, events) for arg, up in spec.inputs.items()}
+        staging = store.staging(name, spec.key)
+        files_dir = staging / "files"
+        files_dir.mkdir()
+        ctx = NodeContext(
+            scene=spec.scene,
+            scene_dir=Path(spec.scene_dir),
+            key=spec.key,
+            seed=seed_of(spec.key),
+            store=str(store.root),
+            files_dir=files_dir,
+            numba_threads=spec.numba_threads,
+        )
+        try:
+            apply_numba_threads(spec.numba_threads)
+            t0 = time.perf_counter()
+            out = spec.node(ctx, **inputs, **spec.params)
+            art = out if isinstance(out, Artifact) else Artifact(out)
+            ds = art.dataset()
+            wall = time.perf_counter() - t0
+            missing = [f for f in art.files if not (files_dir / f).is_file()]
+            if missing:
+                raise FileNotFoundError(
+                    f"node {name!r} declared side files {missing} but did not write them "
+                    "under ctx.files_dir"
+                )
+            prov = {
+                "node": name,
+                "version": spec.node.version,
+                "key": spec.key,
+                "params": spec.parts["params"],
+                "inputs": {a: {"node": s.node.name, "key": s.key} for a, s in spec.inputs.items()},
+                "libs": spec.parts["libs"],
+                "wall_time_s": wall,
+                "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                "host": socket.gethostname(),
+                "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "numba_threads": spec.numba_threads,
+                "first_scene": spec.scene,
+                "files": sorted(p.relative_to(files_dir).as_posix() for p in files_dir.rglob("*") if p.is_file()),
+                "meta": to_jsonable(art.meta),
+            }
+            store.commit(name, spec.key, ds, prov, staging, files_dir)
+        except BaseException:
+            import shutil
+
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+    return True
+
+
+def run_task(spec: TaskSpec, *deps: TaskResult) -> TaskResult:
+    """The Dask task: skip if an input failed, else compute; never raises."""
+    for dep in deps:
+        if dep.status != StageStatus.OK:
+            root = (dep.error or {}).get("node", dep.node)
+            return TaskResult(
+                spec.node.name, spec.key, StageStatus.SKIPPED,
+                error={"type": "UpstreamFailed", "message": f"input stage {root!r} failed", "node": root},
+            )
+    events: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+    try:
+        executed = compute(spec, events)
+    except Exception as exc:  # noqa: BLE001 - recorded in the scene index, build goes on
+        return TaskResult(spec.node.name, spec.key, StageStatus.FAILED, error=error_record(exc, spec.node.name), events=events)
+    return TaskResult(spec.node.name, spec.key, StageStatus.OK, executed, time.perf_counter() - t0, events=events)
+
+
+# --------------------------------------------------------------------------- planning
+@dataclass
+class ScenePlan:
+    scene: Scene | SceneFailure
+    stages: dict[str, StageRecord | str]  # a record (decided now) or a task key
+    events: dict[str, CacheEvent] = field(default_factory=dict)
+
+
+@dataclass
+class Plan:
+    scenes: list[ScenePlan]
+    tasks: dict[str, TaskSpec]  # tkey -> spec, in dependency order
+    deps: dict[str, list[str]]
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for sp in self.scenes:
+            for ev in sp.events.values():
+                out[ev.kind.value] = out.get(ev.kind.value, 0) + 1
+        return out
+
+
+@cache
+def _libs(extra: tuple[str, ...]) -> dict[str, str]:
+    return lib_versions(tuple(dict.fromkeys(RESULT_LIBS + extra)))
+
+
+def _resolve_params(scene: Scene, node: Node) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(kwargs for the node, {dotted path: value as it enters the key})."""
+    kwargs, keyed = {}, {}
+    for arg, p in node.params.items():
+        value = lookup(scene.params, p.path)
+        if value is _MISSING:
+            if p.required:
+                raise ConfigError(
+                    f"{scene.describe()}: node {node.name!r} reads parameter {p.path!r}, which "
+                    "is not set; add it to the scene file or to the dataset's defaults"
+                )
+            value = p.default
+        if p.file:
+            if not isinstance(value, str):
+                raise ConfigError(f"{scene.describe()}: parameter {p.path!r} must be a file path")
+            path = (scene.root / value).resolve()
+            if not path.is_file():
+                raise ConfigError(
+                    f"{scene.describe()}: parameter {p.path!r} names {value!r}, but {path} "
+                    "does not exist (paths are relative to the scene file)"
+                )
+            kwargs[arg] = path
+            keyed[p.path] = {"file": value, "sha256": _sha256_file(path)}
+        else:
+            encode(value, where=f"{scene.describe()}: parameter {p.path!r} of node {node.name!r}")
+            kwargs[arg] = value
+            keyed[p.path] = value
+    return kwargs, keyed
+
+
+def plan(
+    pipeline: Pipeline,
+    scenes: Sequence[Scene | SceneFailure],
+    store: ArtifactStore,
+    *,
+    until: Iterable[str] | None = None,
+    only: Iterable[str] | None = None,
+    verify: bool = False,
+    numba_threads: int = 1,
+) -> Plan:
+    """Resolve keys for the culled (scene x node) set; hits get no task."""
+    names = {s.name for s in scenes}
+    if only:
+        unknown = sorted(set(only) - names)
+        if unknown:
+            raise ConfigError(f"--only: unknown scene(s) {unknown}; known: {sorted(names)}")
+        scenes = [s for s in scenes if s.name in set(only)]
+    nodes = pipeline.upto(list(until) if until else None)
+    tasks: dict[str, TaskSpec] = {}
+    deps: dict[str, list[str]] = {}
+    out = []
+    for scene in scenes:
+        sp = ScenePlan(scene, {})
+        out.append(sp)
+        if isinstance(scene, SceneFailure):
+            continue
+        previous = (read_index(store, scene.name) or {}).get("stages", {})
+        specs: dict[str, TaskSpec] = {}
+        for node in nodes:
+            up_bad = [u for u in node.inputs.values() if u not in specs]
+            if up_bad:
+                root = sp.stages[up_bad[0]]
+                cause = root.error["node"] if isinstance(root, StageRecord) and root.error else up_bad[0]
+                sp.stages[node.name] = StageRecord(
+                    node.name, None, StageStatus.SKIPPED,
+                    error={"type": "UpstreamFailed", "message": f"input stage {cause!r} failed", "node": cause},
+                )
+                continue
+            try:
+                kwargs, keyed = _resolve_params(scene, node)
+            except (ConfigError, UnhashableValueError) as exc:
+                sp.stages[node.name] = StageRecord(node.name, None, StageStatus.FAILED, error=error_record(exc, node.name))
+                continue
+            parts = KeyParts(
+                node.name, node.version, keyed,
+                {arg: specs[up].key for arg, up in node.inputs.items()},
+                _libs(node.libs),
+            )
+            key = parts.key()
+            parts_json = to_jsonable({"version": parts.version, "params": parts.params, "inputs": parts.inputs, "libs": parts.libs})
+            spec = TaskSpec(
+                scene.name, str(scene.root), node, key, kwargs, parts_json,
+                {arg: specs[up] for arg, up in node.inputs.items()}, str(store.root), numba_threads,
+            )
+            specs[node.name] = spec
+            hit = store.has(node.name, key)
+            corrupt = None
+            if hit and verify:
+                try:
+                    store.verify(node.name, key)
+                except CorruptArtifactError as exc:
+                    store.quarantine(node.name, key, str(exc))
+                    print(f"cp4d: {exc}; moved aside, recomputing", file=sys.stderr)
+                    hit, corrupt = False, exc
+            if hit:
+                sp.events[node.name] = CacheEvent(EventKind.HIT, scene.name, node.name, key)
+                sp.stages[node.name] = StageRecord(node.name, key, StageStatus.OK, parts_json, sp.events[node.name].to_json())
+                continue
+            if corrupt is not None:
+                ev = CacheEvent(EventKind.CORRUPT_RECOMPUTE, scene.name, node.name, key, MissReason.CORRUPT, corrupt.detail)
+            else:
+                reason, detail = explain_miss(previous.get(node.name, {}).get("parts"), parts_json)
+                ev = CacheEvent(EventKind.MISS, scene.name, node.name, key, reason, detail)
+            sp.events[node.name] = ev
+            if spec.tkey not in tasks:
+                tasks[spec.tkey] = spec
+                deps[spec.tkey] = [s.tkey for s in spec.inputs.values() if s.tkey in tasks]
+            sp.stages[node.name] = spec.tkey
+    return Plan(out, tasks, deps)
+
+
+# --------------------------------------------------------------------------- execution
+class Progress:
+    """Overall and per-node progress on stderr (rate-limited)."""
+
+    def __init__(self, plan: Plan, enabled: bool = True, stream=None) -> None:
+        self.total: dict[str, int] = {}
+        for spec in plan.tasks.values():
+            self.total[spec.node.name] = self.total.get(spec.node.name, 0) + 1
+        self.done = dict.fromkeys(self.total, 0)
+        self.failed = 0
+        self.enabled = enabled and bool(plan.tasks)
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+
+    def update(self, result: TaskResult) -> None:
+        self.done[result.node] += 1
+        self.failed += result.status != StageStatus.OK
+        now = time.perf_counter()
+        finished = sum(self.done.values()) == sum(self.total.values())
+        if self.enabled and (finished or now - self.last > 1.0):
+            self.last = now
+            per = "  ".join(f"{n} {self.done[n]}/{t}" for n, t in self.total.items())
+            n_done, n_all = sum(self.done.values()), sum(self.total.values())
+            fail = f"  failed {self.failed}" if self.failed else ""
+            print(f"[{n_done}/{n_all} {now - self.t0:6.1f}s] {per}{fail}", file=self.stream, flush=True)
+
+
+def _execute_local(plan: Plan, threads: int, progress: Progress) -> dict[str, TaskResult]:
+    import dask
+    from dask.callbacks import Callback
+
+    graph = {tk: (run_task, spec, *plan.deps[tk]) for tk, spec in plan.tasks.items()}
+
+    class _Cb(Callback):
+        def _posttask(self, key, result, dsk, state, id):
+            progress.update(result)
+
+    with _Cb():
+        results = dask.threaded.get(graph, list(graph), num_workers=threads)
+    return dict(zip(graph, results))
+
+
+def _execute_distributed(plan: Plan, client, progress: Progress) -> dict[str, TaskResult]:
+    import uuid
+
+    from distributed import as_completed
+
+    tag = uuid.uuid4().hex[:8]
+    futures = {}
+    for tk, spec in plan.tasks.items():
+        futures[tk] = client.submit(
+            run_task, spec, *(futures[d] for d in plan.deps[tk]), key=f"{tk}-{tag}", pure=False
+        )
+    by_future = {f.key: tk for tk, f in futures.items()}
+    results = {}
+    for fut in as_completed(list(futures.values())):
+        res = fut.result()
+        results[by_future[fut.key]] = res
+        progress.update(res)
+    return results
+
+
+@dataclass
+class BuildReport:
+    """What a build did: per-scene index records and the cache events."""
+
+    records: dict[str, dict[str, Any]]
+    events: list[CacheEvent]
+    executed: int
+    threads: ThreadPlan | None
+    wall_s: float
+
+    @property
+    def failed(self) -> list[str]:
+        return [s for s, r in self.records.items() if r["status"] != "ok"]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def build(
+    pipeline: Pipeline,
+    scenes: Sequence[Scene | SceneFailure],
+    store: ArtifactStore | str,
+    *,
+    until: Iterable[str] | None = None,
+    only: Iterable[str] | None = None,
+    verify: bool = False,
+    cores: int | None = None,
+    threads: int | None = None,
+    numba_threads: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> BuildReport:
+    """Build ``scenes`` into ``store``; failures are recorded per scene, never raised.
+
+    Local threads by default; ``workers`` starts a ``distributed.LocalCluster`` with that
+    many processes; ``scheduler`` connects to an existing cluster (its workers' thread
+    counts are the cluster's; ``numba_threads`` still applies per task).
+    """
+    t0 = time.perf_counter()
+    store = store if isinstance(store, ArtifactStore) else ArtifactStore(store)
+    store.ensure()
+    if scheduler:
+        tplan = None
+        nthreads = numba_threads or 1
+    else:
+        tplan = plan_threads(cores, threads, numba_threads, workers)
+        nthreads = tplan.numba_threads
+    the_plan = plan(pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads)
+    prog = Progress(the_plan, progress)
+    results: dict[str, TaskResult] = {}
+    if the_plan.tasks:
+        if scheduler or (workers and workers >= 1):
+            from distributed import Client, LocalCluster
+
+            if scheduler:
+                client, cluster = Client(scheduler), None
+            else:
+                cluster = LocalCluster(
+                    n_workers=tplan.processes, threads_per_worker=tplan.threads,
+                    processes=True, dashboard_address=":0",
+                )
+                client = Client(cluster)
+            if progress:
+                print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
+            try:
+                results = _execute_distributed(the_plan, client, prog)
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        else:
+            results = _execute_local(the_plan, tplan.threads, prog)
+    records: dict[str, dict[str, Any]] = {}
+    events: list[CacheEvent] = []
+    executed = sum(r.executed for r in results.values())
+    for sp in the_plan.scenes:
+        sc = sp.scene
+        if isinstance(sc, SceneFailure):
+            records[sc.name] = update_index(
+                store, sc.name, {}, source=str(sc.source), pipeline=pipeline.name,
+                error=error_record(sc.error, "<load scene>"),
+            )
+            continue
+        stages: dict[str, StageRecord] = {}
+        for name, st in sp.stages.items():
+            if isinstance(st, str):
+                res = results[st]
+                spec = the_plan.tasks[st]
+                ev = sp.events[name]
+                for extra in res.events:
+                    if extra["scene"] == sc.name:
+                        events.append(CacheEvent.from_json(extra))
+                st = StageRecord(name, spec.key, res.status, spec.parts, ev.to_json(), res.error, res.wall_time_s)
+            stages[name] = st
+        events.extend(sp.events.values())
+        records[sc.name] = update_index(
+            store, sc.name, stages, source=str(sc.source) if sc.source else None, pipeline=pipeline.name
+        )
+    return BuildReport(records, events, executed, tplan, time.perf_counter() - t0)
+
+
+def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Scene | SceneFailure]:
+    """One scene file (``cp4d run``) or a dataset file (``cp4d build``)."""
+    from .pipeline import load_dataset
+
+    if dataset:
+        return load_dataset(Path(path), pipeline)[0]
+    return [pipeline.load_scene(Path(path).resolve(), {})]
+
+
+def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -> Mapping[str, Any]:
+    """``{stage: xarray.Dataset}`` for a built scene (only its ``ok`` stages).
+
+    Every artifact is checksum-verified when opened; a corrupt one is moved aside and
+    raises :class:`~cp4d_graph.store.CorruptArtifactError` (rebuild to recompute it).
+    """
+    store = store if isinstance(store, ArtifactStore) else ArtifactStore(store)
+    rec = read_index(store, scene)
+    if rec is None:
+        from .index import scenes as _scenes
+
+        raise KeyError(f"scene {scene!r} is not in store {store.root}; built: {_scenes(store)}")
+    out = {}
+    for stage, st in rec["stages"].items():
+        if st["status"] != StageStatus.OK.value:
+            continue
+        try:
+            out[stage] = store.open(st["node"], st["key"], verify=verify)
+        except CorruptArtifactError as exc:
+            store.quarantine(st["node"], st["key"], str(exc))
+            raise
+    return out

@@ -1,0 +1,99 @@
+"""Typed cache events: one per (scene, stage) decision of a build."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from enum import Enum
+from typing import Any
+
+
+class EventKind(str, Enum):
+    """What the engine decided for one (scene, stage)."""
+
+    HIT = "hit"
+    """A committed artifact with this key exists; the node did not run, nothing was read."""
+    MISS = "miss"
+    """No valid artifact with this key; the node ran (see :class:`MissReason`)."""
+    CORRUPT_RECOMPUTE = "corrupt-recompute"
+    """The artifact failed its checksum: it was moved aside and recomputed."""
+
+
+class MissReason(str, Enum):
+    """Why a key had no artifact, found by comparing with the scene's previous record."""
+
+    NEW = "new"
+    """The scene never resolved this stage before."""
+    PARAMS_CHANGED = "params-changed"
+    """A parameter that the node reads changed (the detail names it, old -> new)."""
+    VERSION_CHANGED = "version-changed"
+    """The node's version string changed."""
+    INPUTS_CHANGED = "inputs-changed"
+    """An input resolved to another key (something upstream changed)."""
+    LIBS_CHANGED = "libs-changed"
+    """A result-changing library's major.minor version changed."""
+    ABSENT = "absent"
+    """Same key as last time, but the artifact is gone (gc, a killed write, deletion)."""
+    CORRUPT = "corrupt"
+    """The artifact failed its checksum (see EventKind.CORRUPT_RECOMPUTE)."""
+
+
+@dataclass(frozen=True)
+class CacheEvent:
+    """One cache decision. ``detail`` is a human sentence for ``cp4d status --explain``."""
+
+    kind: EventKind
+    scene: str
+    node: str
+    key: str
+    reason: MissReason | None = None
+    detail: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["kind"] = self.kind.value
+        d["reason"] = self.reason.value if self.reason else None
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> CacheEvent:
+        return cls(
+            kind=EventKind(d["kind"]),
+            scene=d["scene"],
+            node=d["node"],
+            key=d["key"],
+            reason=MissReason(d["reason"]) if d.get("reason") else None,
+            detail=d.get("detail", ""),
+        )
+
+    def line(self) -> str:
+        why = f" ({self.reason.value})" if self.reason else ""
+        tail = f": {self.detail}" if self.detail else ""
+        return f"{self.kind.value}{why} {self.node} {self.key[:12]}{tail}"
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def explain_miss(previous: dict[str, Any] | None, parts: dict[str, Any]) -> tuple[MissReason, str]:
+    """Compare the key parts recorded last time with the new ones: why is this a miss?"""
+    if not previous:
+        return MissReason.NEW, "first build of this stage for this scene"
+    if previous.get("version") != parts["version"]:
+        return MissReason.VERSION_CHANGED, f"version {previous.get('version')} -> {parts['version']}"
+    old_p, new_p = previous.get("params", {}), parts["params"]
+    changed = [k for k in sorted(set(old_p) | set(new_p)) if old_p.get(k) != new_p.get(k)]
+    if changed:
+        return MissReason.PARAMS_CHANGED, "; ".join(
+            f"{k}: {_short(old_p.get(k))} -> {_short(new_p.get(k))}" for k in changed
+        )
+    old_i, new_i = previous.get("inputs", {}), parts["inputs"]
+    changed = [k for k in sorted(set(old_i) | set(new_i)) if old_i.get(k) != new_i.get(k)]
+    if changed:
+        return MissReason.INPUTS_CHANGED, "upstream changed: " + ", ".join(changed)
+    if previous.get("libs") != parts["libs"]:
+        old_l, new_l = previous.get("libs", {}), parts["libs"]
+        diff = [f"{k} {old_l.get(k)} -> {new_l.get(k)}" for k in new_l if old_l.get(k) != new_l[k]]
+        return MissReason.LIBS_CHANGED, ", ".join(diff)
+    return MissReason.ABSENT, "same key as last build, but no committed artifact"

@@ -1,0 +1,119 @@
+"""Scene indexes: per scene, the key each stage resolved to, its status and its error.
+
+One JSON file per scene at ``<store>/_index/<scene>.json``, replaced atomically under
+an inter-process lock, so two builds of one store never lose a scene's record.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+from .store import ArtifactStore, to_jsonable
+
+INDEX_DIR = "_index"
+
+
+class StageStatus(str, Enum):
+    """The outcome of one stage of one scene."""
+
+    OK = "ok"
+    """The artifact is committed (built now or a cache hit)."""
+    FAILED = "failed"
+    """The node raised; ``error`` holds type, message and node."""
+    SKIPPED = "skipped"
+    """Not run because an input failed."""
+
+
+@dataclass
+class StageRecord:
+    node: str
+    key: str | None
+    status: StageStatus
+    parts: dict[str, Any] = field(default_factory=dict)
+    event: dict[str, Any] | None = None
+    error: dict[str, Any] | None = None
+    wall_time_s: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "node": self.node,
+            "key": self.key,
+            "status": self.status.value,
+            "parts": to_jsonable(self.parts),
+            "event": self.event,
+            "error": self.error,
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def _path(store: ArtifactStore, scene: str):
+    return store.root / INDEX_DIR / f"{scene}.json"
+
+
+def read_index(store: ArtifactStore, scene: str) -> dict[str, Any] | None:
+    """A scene's index as stored, or None if the scene was never built."""
+    try:
+        return json.loads(_path(store, scene).read_text())
+    except FileNotFoundError:
+        return None
+
+
+def scenes(store: ArtifactStore) -> list[str]:
+    d = store.root / INDEX_DIR
+    return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+
+
+def scene_status(record: Mapping[str, Any]) -> str:
+    """``ok``, or ``failed`` when loading or any stage failed or was skipped."""
+    if record.get("error"):
+        return "failed"
+    bad = [s for s in record.get("stages", {}).values() if s["status"] != StageStatus.OK.value]
+    return "failed" if bad else "ok"
+
+
+def update_index(
+    store: ArtifactStore,
+    scene: str,
+    stages: Mapping[str, StageRecord],
+    *,
+    source: str | None,
+    pipeline: str,
+    error: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Merge this build's stage records into the scene's index (other stages are kept)."""
+    path = _path(store, scene)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with store.lock(f"index-{scene}"):
+        record = read_index(store, scene) or {"scene": scene, "stages": {}}
+        record.update(
+            source=source,
+            pipeline=pipeline,
+            updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            error=error,
+        )
+        if error is None:
+            for name, st in stages.items():
+                record["stages"][name] = st.to_json()
+        record["status"] = scene_status(record)
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
+        tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
+        os.replace(tmp, path)
+    return record
+
+
+def referenced(store: ArtifactStore) -> set[tuple[str, str]]:
+    """Every (node, key) that some scene index points to."""
+    out = set()
+    for name in scenes(store):
+        rec = read_index(store, name) or {}
+        for st in rec.get("stages", {}).values():
+            if st.get("key"):
+                out.add((st["node"], st["key"]))
+    return out
