@@ -21,12 +21,18 @@ from typing import Any
 
 from solvers.errors import ConfigError
 
+from .contract import _MISSING, Artifact, Node, NodeContext
 from .events import CacheEvent, EventKind, MissReason, explain_miss
 from .index import StageRecord, StageStatus, read_index, update_index
 from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
-from .contract import _MISSING, Artifact, Node, NodeContext
 from .pipeline import Pipeline, Scene, SceneFailure, lookup
-from .store import ArtifactStore, CorruptArtifactError, MissingArtifactError, _sha256_file, to_jsonable
+from .store import (
+    ArtifactStore,
+    CorruptArtifactError,
+    MissingArtifactError,
+    _sha256_file,
+    to_jsonable,
+)
 from .threads import ThreadPlan, apply_numba_threads, plan_threads
 
 
@@ -88,8 +94,12 @@ def _load_input(store: ArtifactStore, spec: TaskSpec, events: list[dict[str, Any
         print(f"cp4d: {exc}; moved aside, recomputing", file=sys.stderr)
         events.append(
             CacheEvent(
-                EventKind.CORRUPT_RECOMPUTE, spec.scene, spec.node.name, spec.key,
-                MissReason.CORRUPT, exc.detail,
+                EventKind.CORRUPT_RECOMPUTE,
+                spec.scene,
+                spec.node.name,
+                spec.key,
+                MissReason.CORRUPT,
+                exc.detail,
             ).to_json()
         )
     except MissingArtifactError:
@@ -148,7 +158,9 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "numba_threads": spec.numba_threads,
                 "first_scene": spec.scene,
-                "files": sorted(p.relative_to(files_dir).as_posix() for p in files_dir.rglob("*") if p.is_file()),
+                "files": sorted(
+                    p.relative_to(files_dir).as_posix() for p in files_dir.rglob("*") if p.is_file()
+                ),
                 "meta": to_jsonable(art.meta),
             }
             store.commit(name, spec.key, ds, prov, staging, files_dir)
@@ -166,16 +178,30 @@ def run_task(spec: TaskSpec, *deps: TaskResult) -> TaskResult:
         if dep.status != StageStatus.OK:
             root = (dep.error or {}).get("node", dep.node)
             return TaskResult(
-                spec.node.name, spec.key, StageStatus.SKIPPED,
-                error={"type": "UpstreamFailed", "message": f"input stage {root!r} failed", "node": root},
+                spec.node.name,
+                spec.key,
+                StageStatus.SKIPPED,
+                error={
+                    "type": "UpstreamFailed",
+                    "message": f"input stage {root!r} failed",
+                    "node": root,
+                },
             )
     events: list[dict[str, Any]] = []
     t0 = time.perf_counter()
     try:
         executed = compute(spec, events)
     except Exception as exc:  # noqa: BLE001 - recorded in the scene index, build goes on
-        return TaskResult(spec.node.name, spec.key, StageStatus.FAILED, error=error_record(exc, spec.node.name), events=events)
-    return TaskResult(spec.node.name, spec.key, StageStatus.OK, executed, time.perf_counter() - t0, events=events)
+        return TaskResult(
+            spec.node.name,
+            spec.key,
+            StageStatus.FAILED,
+            error=error_record(exc, spec.node.name),
+            events=events,
+        )
+    return TaskResult(
+        spec.node.name, spec.key, StageStatus.OK, executed, time.perf_counter() - t0, events=events
+    )
 
 
 # --------------------------------------------------------------------------- planning
@@ -267,27 +293,55 @@ def plan(
             up_bad = [u for u in node.inputs.values() if u not in specs]
             if up_bad:
                 root = sp.stages[up_bad[0]]
-                cause = root.error["node"] if isinstance(root, StageRecord) and root.error else up_bad[0]
+                cause = (
+                    root.error["node"]
+                    if isinstance(root, StageRecord) and root.error
+                    else up_bad[0]
+                )
                 sp.stages[node.name] = StageRecord(
-                    node.name, None, StageStatus.SKIPPED,
-                    error={"type": "UpstreamFailed", "message": f"input stage {cause!r} failed", "node": cause},
+                    node.name,
+                    None,
+                    StageStatus.SKIPPED,
+                    error={
+                        "type": "UpstreamFailed",
+                        "message": f"input stage {cause!r} failed",
+                        "node": cause,
+                    },
                 )
                 continue
             try:
                 kwargs, keyed = _resolve_params(scene, node)
             except (ConfigError, UnhashableValueError) as exc:
-                sp.stages[node.name] = StageRecord(node.name, None, StageStatus.FAILED, error=error_record(exc, node.name))
+                sp.stages[node.name] = StageRecord(
+                    node.name, None, StageStatus.FAILED, error=error_record(exc, node.name)
+                )
                 continue
             parts = KeyParts(
-                node.name, node.version, keyed,
+                node.name,
+                node.version,
+                keyed,
                 {arg: specs[up].key for arg, up in node.inputs.items()},
                 _libs(node.libs),
             )
             key = parts.key()
-            parts_json = to_jsonable({"version": parts.version, "params": parts.params, "inputs": parts.inputs, "libs": parts.libs})
+            parts_json = to_jsonable(
+                {
+                    "version": parts.version,
+                    "params": parts.params,
+                    "inputs": parts.inputs,
+                    "libs": parts.libs,
+                }
+            )
             spec = TaskSpec(
-                scene.name, str(scene.root), node, key, kwargs, parts_json,
-                {arg: specs[up] for arg, up in node.inputs.items()}, str(store.root), numba_threads,
+                scene.name,
+                str(scene.root),
+                node,
+                key,
+                kwargs,
+                parts_json,
+                {arg: specs[up] for arg, up in node.inputs.items()},
+                str(store.root),
+                numba_threads,
             )
             specs[node.name] = spec
             hit = store.has(node.name, key)
@@ -301,10 +355,19 @@ def plan(
                     hit, corrupt = False, exc
             if hit:
                 sp.events[node.name] = CacheEvent(EventKind.HIT, scene.name, node.name, key)
-                sp.stages[node.name] = StageRecord(node.name, key, StageStatus.OK, parts_json, sp.events[node.name].to_json())
+                sp.stages[node.name] = StageRecord(
+                    node.name, key, StageStatus.OK, parts_json, sp.events[node.name].to_json()
+                )
                 continue
             if corrupt is not None:
-                ev = CacheEvent(EventKind.CORRUPT_RECOMPUTE, scene.name, node.name, key, MissReason.CORRUPT, corrupt.detail)
+                ev = CacheEvent(
+                    EventKind.CORRUPT_RECOMPUTE,
+                    scene.name,
+                    node.name,
+                    key,
+                    MissReason.CORRUPT,
+                    corrupt.detail,
+                )
             else:
                 reason, detail = explain_miss(previous.get(node.name, {}).get("parts"), parts_json)
                 ev = CacheEvent(EventKind.MISS, scene.name, node.name, key, reason, detail)
@@ -341,7 +404,11 @@ class Progress:
             per = "  ".join(f"{n} {self.done[n]}/{t}" for n, t in self.total.items())
             n_done, n_all = sum(self.done.values()), sum(self.total.values())
             fail = f"  failed {self.failed}" if self.failed else ""
-            print(f"[{n_done}/{n_all} {now - self.t0:6.1f}s] {per}{fail}", file=self.stream, flush=True)
+            print(
+                f"[{n_done}/{n_all} {now - self.t0:6.1f}s] {per}{fail}",
+                file=self.stream,
+                flush=True,
+            )
 
 
 def _execute_local(plan: Plan, threads: int, progress: Progress) -> dict[str, TaskResult]:
@@ -428,7 +495,9 @@ def build(
     else:
         tplan = plan_threads(cores, threads, numba_threads, workers)
         nthreads = tplan.numba_threads
-    the_plan = plan(pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads)
+    the_plan = plan(
+        pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads
+    )
     prog = Progress(the_plan, progress)
     results: dict[str, TaskResult] = {}
     if the_plan.tasks:
@@ -439,8 +508,10 @@ def build(
                 client, cluster = Client(scheduler), None
             else:
                 cluster = LocalCluster(
-                    n_workers=tplan.processes, threads_per_worker=tplan.threads,
-                    processes=True, dashboard_address=":0",
+                    n_workers=tplan.processes,
+                    threads_per_worker=tplan.threads,
+                    processes=True,
+                    dashboard_address=":0",
                 )
                 client = Client(cluster)
             if progress:
@@ -460,7 +531,11 @@ def build(
         sc = sp.scene
         if isinstance(sc, SceneFailure):
             records[sc.name] = update_index(
-                store, sc.name, {}, source=str(sc.source), pipeline=pipeline.name,
+                store,
+                sc.name,
+                {},
+                source=str(sc.source),
+                pipeline=pipeline.name,
                 error=error_record(sc.error, "<load scene>"),
             )
             continue
@@ -473,11 +548,17 @@ def build(
                 for extra in res.events:
                     if extra["scene"] == sc.name:
                         events.append(CacheEvent.from_json(extra))
-                st = StageRecord(name, spec.key, res.status, spec.parts, ev.to_json(), res.error, res.wall_time_s)
+                st = StageRecord(
+                    name, spec.key, res.status, spec.parts, ev.to_json(), res.error, res.wall_time_s
+                )
             stages[name] = st
         events.extend(sp.events.values())
         records[sc.name] = update_index(
-            store, sc.name, stages, source=str(sc.source) if sc.source else None, pipeline=pipeline.name
+            store,
+            sc.name,
+            stages,
+            source=str(sc.source) if sc.source else None,
+            pipeline=pipeline.name,
         )
     return BuildReport(records, events, executed, tplan, time.perf_counter() - t0)
 
@@ -488,7 +569,7 @@ def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Sce
 
     if dataset:
         return load_dataset(Path(path), pipeline)[0]
-    return [pipeline.load_scene(Path(path).resolve(), {})]
+    return [pipeline.load_scene(Path(path).resolve(), {}, {})]
 
 
 def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -> Mapping[str, Any]:

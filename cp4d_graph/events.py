@@ -81,7 +81,10 @@ def explain_miss(previous: dict[str, Any] | None, parts: dict[str, Any]) -> tupl
     if not previous:
         return MissReason.NEW, "first build of this stage for this scene"
     if previous.get("version") != parts["version"]:
-        return MissReason.VERSION_CHANGED, f"version {previous.get('version')} -> {parts['version']}"
+        return (
+            MissReason.VERSION_CHANGED,
+            f"version {previous.get('version')} -> {parts['version']}",
+        )
     old_p, new_p = previous.get("params", {}), parts["params"]
     changed = [k for k in sorted(set(old_p) | set(new_p)) if old_p.get(k) != new_p.get(k)]
     if changed:

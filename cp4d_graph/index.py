@@ -103,7 +103,7 @@ def update_index(
                 record["stages"][name] = st.to_json()
         record["status"] = scene_status(record)
         tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-        tmp.write_text(json.dumps(record, indent=1, sort_keys=True))
+        tmp.write_text(json.dumps(record, indent=1))
         os.replace(tmp, path)
     return record
 

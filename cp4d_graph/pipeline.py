@@ -45,7 +45,8 @@ class SceneFailure:
     error: BaseException
 
 
-SceneLoader = Callable[[Path, Mapping[str, Any]], Scene]
+# (path, defaults, overrides) -> Scene; overrides win over the file, the file over defaults.
+SceneLoader = Callable[[Path, Mapping[str, Any], Mapping[str, Any]], Scene]
 
 
 def read_mapping(path: Path) -> dict[str, Any]:
@@ -82,14 +83,18 @@ def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, An
     return out
 
 
-def load_scene_file(path: Path, defaults: Mapping[str, Any] | None = None) -> Scene:
-    """The default scene loader: a YAML/JSON mapping merged over ``defaults``.
+def load_scene_file(
+    path: Path,
+    defaults: Mapping[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Scene:
+    """The default scene loader: ``defaults`` < the YAML/JSON file < ``overrides``.
 
-    The scene's name is its ``name`` field, else the file's stem. Pipelines with a
-    validated schema supply their own loader with this signature.
+    The scene's name is its ``name`` field (an override may rename it), else the
+    file's stem. Pipelines with a validated schema supply a loader with this signature.
     """
     path = Path(path).resolve()
-    params = deep_merge(defaults or {}, read_mapping(path))
+    params = deep_merge(deep_merge(defaults or {}, read_mapping(path)), overrides or {})
     name = params.pop("name", path.stem)
     if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
         raise ConfigError(f"{path}: field 'name' must be a non-empty string without '/'")
@@ -215,11 +220,10 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
             raise ConfigError(f"{path}: scenes[{i}] must be a path string, got {entry!r}")
         scene_path = (path.parent / entry).resolve()
         try:
-            scene: Scene | SceneFailure = pipeline.load_scene(
-                scene_path, deep_merge(defaults, overrides)
-            )
+            scene: Scene | SceneFailure = pipeline.load_scene(scene_path, defaults, overrides)
         except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
-            scene = SceneFailure(scene_path.stem, scene_path, exc)
+            name = overrides.get("name") if isinstance(overrides.get("name"), str) else None
+            scene = SceneFailure(name or scene_path.stem, scene_path, exc)
         if scene.name in names:
             raise ConfigError(
                 f"{path}: scene name {scene.name!r} is used by both {names[scene.name]} and "

@@ -309,9 +309,7 @@ class ArtifactStore:
             var.encoding = {}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            delayed = ds.to_zarr(
-                group, mode="w-", consolidated=False, zarr_format=3, compute=False
-            )
+            delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
             delayed.compute(scheduler="synchronous")
             zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
             if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
@@ -336,7 +334,12 @@ class ArtifactStore:
 
     def quarantine(self, node: str, key: str, reason: str) -> Path | None:
         """Move a corrupt artifact aside (never deleted silently); None if already gone."""
-        dest = self.root / "_quarantine" / node / f"{key}-{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        dest = (
+            self.root
+            / "_quarantine"
+            / node
+            / f"{key}-{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        )
         dest.parent.mkdir(parents=True, exist_ok=True)
         try:
             os.rename(self.path(node, key), dest)

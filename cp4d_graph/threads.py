@@ -45,7 +45,12 @@ def plan_threads(
     """
     cores = cores or available_cores()
     procs = workers or 1
-    for name, v in (("cores", cores), ("workers", procs), ("threads", threads), ("numba-threads", numba_threads)):
+    for name, v in (
+        ("cores", cores),
+        ("workers", procs),
+        ("threads", threads),
+        ("numba-threads", numba_threads),
+    ):
         if v is not None and v < 1:
             raise ConfigError(f"--{name} must be >= 1, got {v}")
     if procs > cores:

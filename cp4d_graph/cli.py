@@ -1,0 +1,314 @@
+"""The ``cp4d`` command line. Heavy imports happen inside the commands (``--help`` is light).
+
+Exit codes: 0 everything ok, 1 at least one scene failed, 2 bad input (a clear message).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def _store_default() -> str:
+    from .defaults import DEFAULT_STORE, STORE_ENV
+
+    return os.environ.get(STORE_ENV, DEFAULT_STORE)
+
+
+def _add_store(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--store",
+        default=None,
+        metavar="PATH_OR_URL",
+        help="artifact store (default: $CP4D_STORE, else ./.cp4d/store)",
+    )
+
+
+def _add_exec(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--pipeline",
+        metavar="MODULE:ATTR",
+        help="pipeline (default: $CP4D_PIPELINE, else the project default)",
+    )
+    p.add_argument(
+        "--until",
+        action="append",
+        metavar="STAGE",
+        help="build only up to STAGE (and what it needs); repeatable",
+    )
+    p.add_argument(
+        "--verify",
+        action="store_true",
+        help="re-hash every cache hit against its checksum (reads all data)",
+    )
+    g = p.add_argument_group("execution")
+    g.add_argument(
+        "--cores", type=int, help="cores this build may use (default: all the process may run on)"
+    )
+    g.add_argument(
+        "--threads",
+        type=int,
+        help="Dask threads per process (default: cores / (workers x numba-threads))",
+    )
+    g.add_argument(
+        "--numba-threads", type=int, help="Numba threads per task (default 1, or what fits)"
+    )
+    g.add_argument(
+        "--workers", type=int, help="run on a distributed.LocalCluster with N worker processes"
+    )
+    g.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run on an existing Dask cluster, e.g. tcp://host:8786",
+    )
+    g.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="cp4d",
+        description="Build physics-aware 4D scenes as a cached Dask graph of nodes whose "
+        "artifacts are Zarr groups in a store.",
+        epilog="Exit codes: 0 ok, 1 a scene failed, 2 bad input.",
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+
+    p = sub.add_parser(
+        "run", help="build one scene file", description="Build one scene file into the store."
+    )
+    p.add_argument("scene_file", metavar="SCENE_FILE")
+    _add_store(p)
+    _add_exec(p)
+
+    p = sub.add_parser(
+        "build",
+        help="build a dataset file (many scenes)",
+        description="Build every scene of a dataset file (scenes + shared defaults) into the store. A failing scene is recorded and the others go on.",
+    )
+    p.add_argument("dataset_file", metavar="DATASET_FILE")
+    p.add_argument("--only", nargs="+", metavar="SCENE", help="build only these scenes")
+    _add_store(p)
+    _add_exec(p)
+
+    p = sub.add_parser(
+        "status",
+        help="per-scene status and errors",
+        description="Show each scene's status, per-stage keys and errors from the scene index. Exit 1 if any scene failed.",
+    )
+    p.add_argument("scenes", nargs="*", metavar="SCENE", help="only these scenes")
+    p.add_argument(
+        "--explain",
+        action="store_true",
+        help="show the cache decision of every stage (hit / miss and why / corrupt-recompute)",
+    )
+    _add_store(p)
+
+    p = sub.add_parser(
+        "show",
+        help="print a scene's artifacts (xarray repr + metadata)",
+        description="Print the xarray repr and the key's metadata (params, inputs, versions, wall time, ...) of a scene's stages.",
+    )
+    p.add_argument("scene", metavar="SCENE")
+    p.add_argument("stage", nargs="?", metavar="STAGE", help="only this stage")
+    _add_store(p)
+
+    p = sub.add_parser(
+        "gc",
+        help="remove artifacts no scene index references",
+        description="Remove artifacts that no scene index references, temporaries of dead writers and quarantined (corrupt) copies.",
+    )
+    p.add_argument(
+        "--dry-run", action="store_true", help="list what would be removed; remove nothing"
+    )
+    _add_store(p)
+    return ap
+
+
+def _summary(report, out=sys.stdout) -> None:
+    for scene, rec in report.records.items():
+        if rec["status"] == "ok":
+            continue
+        err = rec.get("error")
+        if err is None:
+            bad = [s for s in rec["stages"].values() if s["status"] != "ok"]
+            err = next(
+                (s["error"] for s in bad if s["status"] == "failed"),
+                bad[0]["error"] if bad else None,
+            )
+        if err:
+            print(f"FAILED {scene}: {err['type']} in {err['node']}: {err['message']}", file=out)
+    n = len(report.records)
+    counts: dict[str, int] = {}
+    for ev in report.events:
+        counts[ev.kind.value] = counts.get(ev.kind.value, 0) + 1
+    decided = ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) or "nothing to do"
+    threads = f"; {report.threads.describe()}" if report.threads else ""
+    print(
+        f"{n - len(report.failed)}/{n} scene(s) ok; {decided}; executed {report.executed} node(s) "
+        f"in {report.wall_s:.2f} s{threads}",
+        file=out,
+    )
+
+
+def _cmd_build(args, dataset: bool) -> int:
+    from .engine import build, load_scenes
+    from .pipeline import load_pipeline
+    from .store import ArtifactStore
+
+    pipe = load_pipeline(args.pipeline)
+    store = ArtifactStore(args.store or _store_default())
+    scenes = load_scenes(pipe, args.dataset_file if dataset else args.scene_file, dataset)
+    report = build(
+        pipe,
+        scenes,
+        store,
+        until=args.until,
+        only=getattr(args, "only", None),
+        verify=args.verify,
+        cores=args.cores,
+        threads=args.threads,
+        numba_threads=args.numba_threads,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.quiet,
+    )
+    _summary(report)
+    print(f"store: {store.root}")
+    return EXIT_OK if report.ok else EXIT_FAILED
+
+
+def _cmd_status(args) -> int:
+    from .index import read_index, scenes
+    from .store import ArtifactStore
+
+    store = ArtifactStore(args.store or _store_default())
+    names = args.scenes or scenes(store)
+    if not names:
+        print(f"no scenes in {store.root}")
+        return EXIT_OK
+    failed = 0
+    for name in names:
+        rec = read_index(store, name)
+        if rec is None:
+            print(f"{name}: not built")
+            failed += 1
+            continue
+        failed += rec["status"] != "ok"
+        print(
+            f"{name}: {rec['status']}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})"
+        )
+        if rec.get("error"):
+            e = rec["error"]
+            print(f"  {e['node']}: {e['type']}: {e['message']}")
+        for stage, st in rec["stages"].items():
+            key = (st["key"] or "-")[:12]
+            line = f"  {stage:<16} {st['status']:<8} {key}"
+            if st.get("error"):
+                e = st["error"]
+                where = "".join(
+                    f" {f}={e[f]}" for f in ("frame", "object", "particle", "body") if f in e
+                )
+                line += f"  {e['type']} in {e['node']}: {e['message']}{where}"
+            elif st.get("wall_time_s") is not None and not args.explain:
+                line += f"  {st['wall_time_s']:.3f} s"
+            if args.explain and st.get("event"):
+                ev = st["event"]
+                why = f" ({ev['reason']})" if ev.get("reason") else ""
+                line += f"  [{ev['kind']}{why}{': ' + ev['detail'] if ev.get('detail') else ''}]"
+            print(line)
+    return EXIT_FAILED if failed else EXIT_OK
+
+
+def _cmd_show(args) -> int:
+    from .index import read_index, scenes
+    from .store import ArtifactStore
+
+    store = ArtifactStore(args.store or _store_default())
+    rec = read_index(store, args.scene)
+    if rec is None:
+        print(
+            f"cp4d: scene {args.scene!r} is not in {store.root}; built: {scenes(store)}",
+            file=sys.stderr,
+        )
+        return EXIT_USAGE
+    stages = rec["stages"]
+    if args.stage:
+        if args.stage not in stages:
+            print(
+                f"cp4d: scene {args.scene!r} has no stage {args.stage!r}; it has {list(stages)}",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
+        stages = {args.stage: stages[args.stage]}
+    for stage, st in stages.items():
+        print(f"== {args.scene} / {stage}: {st['status']}  {st['node']}/{st['key']}")
+        if st["status"] != "ok":
+            print(json.dumps(st.get("error"), indent=1))
+            continue
+        ds = store.open(st["node"], st["key"])
+        meta = dict(ds.attrs.get("cp4d", {}))
+        ds.attrs.pop("cp4d", None)
+        print(ds)
+        print("metadata:", json.dumps(meta, indent=1, default=str))
+        files = store.files(st["node"], st["key"])
+        for name, path in files.items():
+            print(f"file: {name} -> {path}")
+    return EXIT_OK
+
+
+def _cmd_gc(args) -> int:
+    import time
+
+    from .index import referenced
+    from .store import ArtifactStore
+
+    store = ArtifactStore(args.store or _store_default())
+    refs = referenced(store)
+    doomed = [
+        ("artifact", a.path, f"{a.node}/{a.key}")
+        for a in store.artifacts()
+        if (a.node, a.key) not in refs
+    ]
+    doomed += [("temporary", p, str(p.relative_to(store.root))) for p in store.stale_temporaries()]
+    doomed += [("quarantined", p, str(p.relative_to(store.root))) for p in store.quarantined()]
+    for kind, path, label in doomed:
+        if not args.dry_run:
+            store.remove(path)
+            if kind == "quarantined":
+                reason = path.parent / f"{path.name}.reason.txt"
+                reason.unlink(missing_ok=True)
+        print(f"{'would remove' if args.dry_run else 'removed'} {kind} {label}")
+    print(
+        f"{len(doomed)} item(s) {'to remove' if args.dry_run else 'removed'}; {len(refs)} referenced artifact(s) kept ({time.strftime('%H:%M:%S')})"
+    )
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        from solvers.errors import ConfigError
+    except ImportError:  # pragma: no cover - the package is always installed together
+        ConfigError = ValueError  # noqa: N806
+    try:
+        if args.cmd == "run":
+            return _cmd_build(args, dataset=False)
+        if args.cmd == "build":
+            return _cmd_build(args, dataset=True)
+        if args.cmd == "status":
+            return _cmd_status(args)
+        if args.cmd == "show":
+            return _cmd_show(args)
+        return _cmd_gc(args)
+    except ConfigError as exc:
+        print(f"cp4d: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

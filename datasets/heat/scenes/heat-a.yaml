@@ -1,0 +1,2 @@
+name: heat-a
+heat: {alpha: 0.01, modes: [1, 1]}

@@ -1,0 +1,2 @@
+name: heat-b
+heat: {alpha: 0.02, modes: [1, 2]}

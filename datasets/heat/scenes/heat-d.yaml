@@ -1,0 +1,3 @@
+name: heat-d
+heat: {alpha: 0.01, modes: [3, 1]}
+init: {noise: 0.01}
