@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 
-class EventKind(str, Enum):
+class EventKind(StrEnum):
     """What the engine decided for one (scene, stage)."""
 
     HIT = "hit"
@@ -18,7 +18,7 @@ class EventKind(str, Enum):
     """The artifact failed its checksum: it was moved aside and recomputed."""
 
 
-class MissReason(str, Enum):
+class MissReason(StrEnum):
     """Why a key had no artifact, found by comparing with the scene's previous record."""
 
     NEW = "new"

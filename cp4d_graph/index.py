@@ -12,7 +12,7 @@ import time
 import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 from .store import ArtifactStore, to_jsonable
@@ -20,7 +20,7 @@ from .store import ArtifactStore, to_jsonable
 INDEX_DIR = "_index"
 
 
-class StageStatus(str, Enum):
+class StageStatus(StrEnum):
     """The outcome of one stage of one scene."""
 
     OK = "ok"
