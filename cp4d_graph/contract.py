@@ -144,20 +144,21 @@ class Node:
         return self.fn(ctx, **kwargs)
 
     def __reduce__(self):
-        # Pickled by reference to the module attribute holding the decorated node, so
-        # distributed workers import the node rather than receive a copy of it.
-        return (_load_node, (self.fn.__module__, self.fn.__qualname__))
+        # Functions pickle by reference, but the module attribute is this Node, not the
+        # function: rebuild the declaration around the function found there instead.
+        decl = (self.name, self.version, dict(self.params), dict(self.inputs), self.libs, self.doc)
+        return (_rebuild_node, (self.fn.__module__, self.fn.__qualname__, decl))
 
 
-def _load_node(module: str, qualname: str) -> Node:
+def _rebuild_node(module: str, qualname: str, decl: tuple) -> Node:
     import importlib
 
     obj: Any = importlib.import_module(module)
     for part in qualname.split("."):
         obj = getattr(obj, part)
-    if not isinstance(obj, Node):
-        raise TypeError(f"{module}.{qualname} is not a declared node")
-    return obj
+    fn = obj.fn if isinstance(obj, Node) else obj
+    name, version, params, inputs, libs, doc = decl
+    return Node(name, version, fn, params, inputs, libs, doc)
 
 
 def node(

@@ -44,6 +44,17 @@ _GROUP_JSON = json.dumps({"zarr_format": 3, "node_type": "group", "attributes": 
 _CHUNK = 1 << 20
 
 
+# Targeted, process-wide: catch_warnings() is not thread-safe, and these two are known.
+# Consolidated metadata is what makes opening an artifact one read; files/ holds side
+# files that are deliberately not Zarr nodes.
+def _quiet() -> None:
+    warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
+    warnings.filterwarnings("ignore", message="Object at .* is not recognized as a component")
+
+
+_quiet()
+
+
 class CorruptArtifactError(Exception):
     """An artifact failed its checksum (names the node, the key and what differed)."""
 
@@ -228,9 +239,8 @@ class ArtifactStore:
             raise MissingArtifactError(f"{node}/{key}")
         if verify:
             self.verify(node, key)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return xr.open_zarr(self.path(node, key), consolidated=True, chunks=None)
+        _quiet()
+        return xr.open_zarr(self.path(node, key), consolidated=True, chunks=None)
 
     def files(self, node: str, key: str) -> dict[str, Path]:
         """The artifact's side files: ``{name: absolute path}``."""
@@ -307,15 +317,14 @@ class ArtifactStore:
         ds = dataset.copy()
         for var in ds.variables.values():
             var.encoding = {}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
-            delayed.compute(scheduler="synchronous")
-            zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
-            if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
-                os.rename(files_dir, group / FILES_DIR)
-            zarr.consolidate_metadata(group)
-            back = xr.open_zarr(group, consolidated=True, chunks=None)
+        _quiet()
+        delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
+        delayed.compute(scheduler="synchronous")
+        zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
+        if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
+            os.rename(files_dir, group / FILES_DIR)
+        zarr.consolidate_metadata(group)
+        back = xr.open_zarr(group, consolidated=True, chunks=None)
         if set(back.data_vars) != set(ds.data_vars) or dict(back.sizes) != dict(ds.sizes):
             raise RuntimeError(f"{node}/{key}: read-back differs from what was written")
         files = _manifest_of(group)

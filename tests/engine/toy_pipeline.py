@@ -1,0 +1,56 @@
+"""A small pipeline for the engine tests: counts executions, can fail, can write slowly.
+
+source --> double --> tail
+   \\--> slow            (slow: a dask-backed artifact written chunk by chunk)
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+
+import numpy as np
+import xarray as xr
+
+from cp4d_graph import NodeContext, Pipeline, node, param
+
+COUNTS: Counter[str] = Counter()
+
+
+@node("source", version="1", params={"n": "size.n"})
+def source(ctx: NodeContext, *, n: int) -> xr.Dataset:
+    COUNTS["source"] += 1
+    x = np.arange(n, dtype=np.float64) + ctx.rng().standard_normal(n)
+    return xr.Dataset({"x": ("i", x, {"units": "m"})})
+
+
+@node("double", version="1", params={"scale": param("scale", default=2.0)}, inputs=["source"])
+def double(ctx: NodeContext, source: xr.Dataset, *, scale: float) -> xr.Dataset:
+    COUNTS["double"] += 1
+    return xr.Dataset({"y": ("i", source.x.values * scale, {"units": "m"})})
+
+
+@node("tail", version="1", params={"fail": param("fail", default=False)}, inputs=["double"])
+def tail(ctx: NodeContext, double: xr.Dataset, *, fail: bool) -> xr.Dataset:
+    COUNTS["tail"] += 1
+    if fail:
+        raise ValueError(f"scene {ctx.scene}: asked to fail")
+    return xr.Dataset({"total": ((), float(double.y.values.sum()), {"units": "m"})})
+
+
+def _slow_chunk(x: np.ndarray, delay: float) -> np.ndarray:
+    time.sleep(delay)
+    return x * 3.0
+
+
+@node("slow", version="1", params={"delay": param("write_delay", default=0.0)}, inputs=["source"])
+def slow(ctx: NodeContext, source: xr.Dataset, *, delay: float) -> xr.Dataset:
+    """Lazy output: every chunk is computed (slowly) while the store writes it."""
+    import dask.array as da
+
+    COUNTS["slow"] += 1
+    x = da.from_array(np.asarray(source.x.values), chunks=max(1, source.sizes["i"] // 6))
+    return xr.Dataset({"z": ("i", x.map_blocks(_slow_chunk, delay, dtype=x.dtype))})
+
+
+PIPELINE = Pipeline("toy", [source, double, tail, slow])
