@@ -1,0 +1,175 @@
+"""EWA projection of 3D Gaussians (the 3DGS preprocessing step), in Numba.
+
+Arrays in, arrays out. Conventions (shared with the torch rasterizer, which re-implements the
+same formulas differentiably):
+
+- ``viewmat`` is the 4x4 world-to-camera matrix, OpenCV axes (x right, y down, z forward).
+- ``intr = (fx, fy, cx, cy)``; pixel centres sit at integer image coordinates.
+- quaternions are (w, x, y, z) and are normalised here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+LOWPASS = 0.3  # px^2 added to the 2D covariance (3DGS anti-aliasing filter)
+CLAMP = 1.3  # x/z, y/z clamped to 1.3x the half-extent of the image before building J
+SIGMA_CUT = 3.0  # footprint radius in standard deviations
+
+
+@njit(cache=True, nogil=True)
+def quat_to_rotmat(w: float, x: float, y: float, z: float) -> np.ndarray:
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return R
+
+
+@njit(cache=True, nogil=True)
+def clamp_limits(intr: np.ndarray, width: int, height: int) -> tuple:
+    """(lo_x, hi_x, lo_y, hi_y) for x/z and y/z: the image extent widened by 30% on each side."""
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    # the image spans [-0.5, W-0.5] px; widen it by (CLAMP-1)/2 of its size on each side
+    mx = 0.5 * (CLAMP - 1.0) * width
+    my = 0.5 * (CLAMP - 1.0) * height
+    lo_x = (-0.5 - cx - mx) / fx
+    hi_x = (width - 0.5 - cx + mx) / fx
+    lo_y = (-0.5 - cy - my) / fy
+    hi_y = (height - 0.5 - cy + my) / fy
+    return lo_x, hi_x, lo_y, hi_y
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def project_gaussians(
+    means: np.ndarray,
+    scales: np.ndarray,
+    quats: np.ndarray,
+    viewmat: np.ndarray,
+    intr: np.ndarray,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+):
+    """Project N Gaussians. Returns (mean2d (N,2), conic (N,3) = (a,b,c) of Σ'⁻¹, depth (N,),
+    radius (N,) int64, 0 for culled ones)."""
+    n = means.shape[0]
+    mean2d = np.zeros((n, 2))
+    conic = np.zeros((n, 3))
+    depth = np.zeros(n)
+    radius = np.zeros(n, dtype=np.int64)
+    fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
+    lo_x, hi_x, lo_y, hi_y = clamp_limits(intr, width, height)
+    W = viewmat[:3, :3]
+    for i in prange(n):
+        px, py, pz = means[i, 0], means[i, 1], means[i, 2]
+        tx = W[0, 0] * px + W[0, 1] * py + W[0, 2] * pz + viewmat[0, 3]
+        ty = W[1, 0] * px + W[1, 1] * py + W[1, 2] * pz + viewmat[1, 3]
+        tz = W[2, 0] * px + W[2, 1] * py + W[2, 2] * pz + viewmat[2, 3]
+        depth[i] = tz
+        if tz <= near or tz > far:
+            continue
+        R = quat_to_rotmat(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3])
+        M = np.empty((3, 3))
+        for r in range(3):
+            for c in range(3):
+                M[r, c] = R[r, c] * scales[i, c]
+        # T = J W, with J clamped as in 3DGS
+        ux = min(max(tx / tz, lo_x), hi_x)
+        uy = min(max(ty / tz, lo_y), hi_y)
+        j00 = fx / tz
+        j02 = -fx * ux / tz
+        j11 = fy / tz
+        j12 = -fy * uy / tz
+        T = np.empty((2, 3))
+        for c in range(3):
+            T[0, c] = j00 * W[0, c] + j02 * W[2, c]
+            T[1, c] = j11 * W[1, c] + j12 * W[2, c]
+        # TM = T M ; Σ' = TM TMᵀ
+        TM = np.zeros((2, 3))
+        for r in range(2):
+            for c in range(3):
+                TM[r, c] = T[r, 0] * M[0, c] + T[r, 1] * M[1, c] + T[r, 2] * M[2, c]
+        a = TM[0, 0] ** 2 + TM[0, 1] ** 2 + TM[0, 2] ** 2 + LOWPASS
+        b = TM[0, 0] * TM[1, 0] + TM[0, 1] * TM[1, 1] + TM[0, 2] * TM[1, 2]
+        c2 = TM[1, 0] ** 2 + TM[1, 1] ** 2 + TM[1, 2] ** 2 + LOWPASS
+        det = a * c2 - b * b
+        if det <= 0.0:
+            continue
+        conic[i, 0] = c2 / det
+        conic[i, 1] = -b / det
+        conic[i, 2] = a / det
+        mid = 0.5 * (a + c2)
+        lam = mid + math.sqrt(max(0.1, mid * mid - det))
+        r_px = math.ceil(SIGMA_CUT * math.sqrt(lam))
+        mu = fx * tx / tz + cx
+        mv = fy * ty / tz + cy
+        mean2d[i, 0] = mu
+        mean2d[i, 1] = mv
+        # footprint must touch the image
+        if mu + r_px < 0.0 or mu - r_px > width - 1 or mv + r_px < 0.0 or mv - r_px > height - 1:
+            continue
+        radius[i] = r_px
+    return mean2d, conic, depth, radius
+
+
+@njit(cache=True, nogil=True)
+def footprint_bounds(mu: float, mv: float, r: int, width: int, height: int) -> tuple:
+    """Inclusive pixel range (x0, x1, y0, y1) with |x-mu| <= r and |y-mv| <= r, clipped to the image."""
+    x0 = max(0, int(math.ceil(mu - r)))
+    x1 = min(width - 1, int(math.floor(mu + r)))
+    y0 = max(0, int(math.ceil(mv - r)))
+    y1 = min(height - 1, int(math.floor(mv + r)))
+    return x0, x1, y0, y1
+
+
+@njit(cache=True, nogil=True)
+def bin_gaussians(mean2d, radius, order, width: int, height: int, tile: int):
+    """Tile lists in front-to-back order.
+
+    ``order`` is the visible Gaussians sorted by depth. Returns (offsets (n_tiles+1,), ids), the
+    Gaussians of tile t being ids[offsets[t]:offsets[t+1]], in order.
+    """
+    ntx = (width + tile - 1) // tile
+    nty = (height + tile - 1) // tile
+    counts = np.zeros(ntx * nty + 1, dtype=np.int64)
+    for k in range(order.shape[0]):
+        g = order[k]
+        x0, x1, y0, y1 = footprint_bounds(mean2d[g, 0], mean2d[g, 1], radius[g], width, height)
+        if x0 > x1 or y0 > y1:
+            continue
+        for ty in range(y0 // tile, y1 // tile + 1):
+            for tx in range(x0 // tile, x1 // tile + 1):
+                counts[ty * ntx + tx + 1] += 1
+    offsets = np.cumsum(counts)
+    fill = offsets[:-1].copy()
+    ids = np.empty(offsets[-1], dtype=np.int64)
+    for k in range(order.shape[0]):
+        g = order[k]
+        x0, x1, y0, y1 = footprint_bounds(mean2d[g, 0], mean2d[g, 1], radius[g], width, height)
+        if x0 > x1 or y0 > y1:
+            continue
+        for ty in range(y0 // tile, y1 // tile + 1):
+            for tx in range(x0 // tile, x1 // tile + 1):
+                t = ty * ntx + tx
+                ids[fill[t]] = g
+                fill[t] += 1
+    return offsets, ids
+
+
+def depth_order(depth: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Indices of the visible Gaussians (radius > 0), nearest first; ties keep index order."""
+    vis = np.flatnonzero(radius > 0)
+    return vis[np.argsort(depth[vis], kind="stable")]

@@ -1,0 +1,166 @@
+"""Forward Gaussian-splat rasterizer in Numba: the renderer behind all video output.
+
+Pipeline: project (parallel over Gaussians) -> depth sort -> tile binning -> composite
+(parallel over tiles). Within a tile the loop runs over the tile's Gaussians front to back and,
+for each, only over the pixels of its footprint; a tile stops as soon as every pixel in it has
+terminated (transmittance would fall below 1e-4).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from solvers.errors import ConfigError
+from solvers.splats.projection import (
+    bin_gaussians,
+    depth_order,
+    footprint_bounds,
+    project_gaussians,
+)
+
+ALPHA_MIN = 1.0 / 255.0
+ALPHA_MAX = 0.99
+T_MIN = 1e-4
+TILE = 16
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def composite_tiles(
+    mean2d,
+    conic,
+    depth,
+    radius,
+    opacity,
+    color,
+    offsets,
+    ids,
+    background,
+    width: int,
+    height: int,
+    tile: int,
+):
+    """Front-to-back alpha compositing of every tile. ``background`` is (H, W, 3)."""
+    ntx = (width + tile - 1) // tile
+    nty = (height + tile - 1) // tile
+    rgb = np.empty((height, width, 3))
+    alpha = np.empty((height, width))
+    dep = np.empty((height, width))
+    npx = tile * tile
+    for t in prange(ntx * nty):
+        ty0 = (t // ntx) * tile
+        tx0 = (t % ntx) * tile
+        ty1 = min(ty0 + tile, height) - 1
+        tx1 = min(tx0 + tile, width) - 1
+        tw = tx1 - tx0 + 1
+        n_live = (ty1 - ty0 + 1) * tw
+        T = np.ones(npx)
+        live = np.ones(npx, dtype=np.bool_)
+        C = np.zeros((npx, 3))
+        D = np.zeros(npx)
+        for k in range(offsets[t], offsets[t + 1]):
+            if n_live == 0:
+                break
+            g = ids[k]
+            mu, mv = mean2d[g, 0], mean2d[g, 1]
+            a, b, c = conic[g, 0], conic[g, 1], conic[g, 2]
+            op = opacity[g]
+            x0, x1, y0, y1 = footprint_bounds(mu, mv, radius[g], width, height)
+            x0 = max(x0, tx0)
+            x1 = min(x1, tx1)
+            y0 = max(y0, ty0)
+            y1 = min(y1, ty1)
+            cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
+            z = depth[g]
+            for py in range(y0, y1 + 1):
+                dy = py - mv
+                row = (py - ty0) * tw - tx0
+                for px in range(x0, x1 + 1):
+                    p = row + px
+                    if not live[p]:
+                        continue
+                    dx = px - mu
+                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
+                    if power > 0.0:
+                        continue
+                    al = min(ALPHA_MAX, op * math.exp(power))
+                    if al < ALPHA_MIN:
+                        continue
+                    Tp = T[p]
+                    test_T = Tp * (1.0 - al)
+                    if test_T < T_MIN:
+                        live[p] = False
+                        n_live -= 1
+                        continue
+                    w = al * Tp
+                    C[p, 0] += cr * w
+                    C[p, 1] += cg * w
+                    C[p, 2] += cb * w
+                    D[p] += z * w
+                    T[p] = test_T
+        for py in range(ty0, ty1 + 1):
+            for px in range(tx0, tx1 + 1):
+                p = (py - ty0) * tw + (px - tx0)
+                Tp = T[p]
+                for ch in range(3):
+                    rgb[py, px, ch] = C[p, ch] + Tp * background[py, px, ch]
+                acc = 1.0 - Tp
+                alpha[py, px] = acc
+                dep[py, px] = D[p] / acc if acc > 1e-12 else 0.0
+    return rgb, alpha, dep
+
+
+def rasterize(
+    means: np.ndarray,
+    scales: np.ndarray,
+    quats: np.ndarray,
+    opacities: np.ndarray,
+    colors: np.ndarray,
+    viewmat: np.ndarray,
+    intr: np.ndarray,
+    width: int,
+    height: int,
+    background=(0.0, 0.0, 0.0),
+    near: float = 0.01,
+    far: float = 1e4,
+    tile: int = TILE,
+):
+    """Render N Gaussians. Returns (rgb (H,W,3), alpha (H,W), depth (H,W), n_visible), float64.
+
+    ``background`` is an RGB triple or an (H, W, 3) image. Inputs are assumed validated (finite,
+    positive scales, non-zero quaternions): the graph layer checks them with names and indices.
+    """
+    f = np.float64
+    means = np.ascontiguousarray(means, dtype=f)
+    scales = np.ascontiguousarray(scales, dtype=f)
+    quats = np.ascontiguousarray(quats, dtype=f)
+    opacities = np.ascontiguousarray(opacities, dtype=f).reshape(-1)
+    colors = np.ascontiguousarray(colors, dtype=f)
+    viewmat = np.ascontiguousarray(viewmat, dtype=f)
+    intr = np.ascontiguousarray(intr, dtype=f)
+    width, height, tile = int(width), int(height), int(tile)
+    bg = background_image(background, width, height)
+    mean2d, conic, depth, radius = project_gaussians(
+        means, scales, quats, viewmat, intr, width, height, float(near), float(far)
+    )
+    order = depth_order(depth, radius)
+    offsets, ids = bin_gaussians(mean2d, radius, order, width, height, tile)
+    rgb, alpha, dep = composite_tiles(
+        mean2d, conic, depth, radius, opacities, colors, offsets, ids, bg, width, height, tile
+    )
+    return rgb, alpha, dep, int(order.shape[0])
+
+
+def background_image(background, width: int, height: int) -> np.ndarray:
+    """An (H, W, 3) float64 background from an RGB triple or an image of the right shape."""
+    bg = np.asarray(background, dtype=np.float64)
+    if bg.shape == (3,):
+        return np.broadcast_to(bg, (height, width, 3)).copy()
+    if bg.shape != (height, width, 3):
+        raise ConfigError(
+            f"background has shape {bg.shape}; give an RGB triple or an image of shape "
+            f"({height}, {width}, 3) matching the camera"
+        )
+    return np.ascontiguousarray(bg)
