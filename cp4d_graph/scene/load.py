@@ -248,7 +248,7 @@ def _shape(c: _Checker, v: Any, path: tuple, base: Path):
         if not d:
             return None
         r = c.number(d, "radius", p, gt=0)
-        h = c.number(d, "height", p, gt=0) if kind == "cylinder" else c.number(d, "height", p, ge=0)
+        h = c.number(d, "height", p, gt=0)
         if r is None or h is None:
             return None
         return SH.Cylinder(r, h) if kind == "cylinder" else SH.Capsule(r, h)
@@ -320,7 +320,7 @@ def _material(c: _Checker, v: Any, path: tuple, name: str):
         out["nu"] = c.number(d, "nu", path, S.MATERIAL_CLASSES[kind].nu, ge=0, lt=0.5, why=_NU_WHY)
         out["density"] = c.number(d, "density", path, **pos)
         out["friction"] = c.number(d, "friction", path, S.MATERIAL_CLASSES[kind].friction, ge=0)
-    if kind in ("elastic", "plastic"):
+    if kind == "elastic":
         out["model"] = c.choice(d, "model", path, S.ELASTIC_MODELS, "fixed_corotated")
     if kind == "plastic":
         out["yield_stress"] = c.number(d, "yield_stress", path, **pos)

@@ -59,6 +59,9 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
             "kind": o.material.kind,
             "color": list(o.color),
         }
+        if isinstance(o.material, S.FluidMaterial) and o.material.emitter is not None:
+            # The nozzle sets the fluid's particle size when the object starts empty.
+            geometry[o.name]["emitter_radius"] = o.material.emitter.radius
     g = scene.ground
     gh = scene.ground_height
     ground = {
@@ -121,12 +124,12 @@ def deep_merge(base: dict, over: dict) -> dict:
     return out
 
 
-def engine_scene(path: str | Path, defaults: dict | None = None):
-    """The engine's scene loader: validate the file (``defaults`` from a dataset file lie
-    under its values), then map it to a ``cp4d_graph.pipeline.Scene``."""
+def engine_scene(path: str | Path, defaults: dict | None = None, overrides: dict | None = None):
+    """The engine's scene loader: validate the file (a dataset's ``defaults`` lie under its
+    values, an entry's ``overrides`` over them), then map it to a ``cp4d_graph.pipeline.Scene``."""
     from cp4d_graph.pipeline import Scene as EngineScene
     from cp4d_graph.scene.load import load_scene
 
     path = Path(path).resolve()
-    scene = load_scene(path, defaults=defaults)
+    scene = load_scene(path, defaults=dict(defaults or {}), overrides=dict(overrides or {}))
     return EngineScene(name=scene.name, params=scene_params(scene), root=path.parent, source=path)

@@ -9,19 +9,18 @@ recomputes only ``render``.
 Meaning of the keys (units in brackets):
 
 lift
-  ``gaussians_per_object``: Gaussians sampled on/in each analytic or mesh object for rendering.
-  ``rigid_particles``: contact/inertia particles per rigid body (the paper's contact particles).
-mpm
+  ``gaussians_per_object``: surface Gaussians of each rigid or static object (MPM and PBD
+  objects get one Gaussian per particle).
+mpm (the same values as ``solvers.mpm.PRESETS``; these override it key by key)
   ``cells_across``: grid cells across the smallest MPM object (sets dx).
   ``particles_per_cell_axis``: particles per cell along each axis (2 -> 8 per cell).
   ``cfl``: max particle speed * dt / dx.  ``substep_budget``: max substeps per frame.
-pbd
+pbd (the rest of ``solvers.pbd.PRESETS[name]`` applies: substep bounds, kernel radius)
   ``particles_across``: fluid particles across the smallest fluid object (sets the radius).
-  ``iterations``: density-constraint iterations per substep.  ``substeps``: substeps per
-  frame at 30 fps (scaled with the frame rate).  ``max_particles``: emitter budget.
+  ``iterations``: density-constraint iterations per substep.  ``max_particles``: emitter budget.
 rigid
-  ``substeps``: substeps per frame at 30 fps (at least; the solver adds more against
-  tunnelling).  ``iterations``: sequential-impulse iterations.
+  ``substeps``: substeps per frame at least (max dt = 1 / (fps * substeps)); the solver
+  adds more against tunnelling.  ``iterations``: sequential-impulse iterations.
 render
   ``resolution_scale``: factor on every camera's width and height.
   ``frame_stride``: render every n-th simulated frame in the reference video.
@@ -49,40 +48,30 @@ SECTION_PRESET = {
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "draft": {
-        "lift": {"gaussians_per_object": 1500, "rigid_particles": 400},
-        "mpm": {"cells_across": 6, "particles_per_cell_axis": 2, "cfl": 0.5, "substep_budget": 400},
-        "pbd": {"particles_across": 8, "iterations": 3, "substeps": 2, "max_particles": 4000},
+        "lift": {"gaussians_per_object": 1500},
+        "mpm": {"cells_across": 8, "particles_per_cell_axis": 2, "cfl": 0.5, "substep_budget": 1000},
+        "pbd": {"particles_across": 8, "iterations": 2, "max_particles": 20000},
         "rigid": {"substeps": 8, "iterations": 8},
         "render": {"resolution_scale": 0.5, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 48, "sky_gaussians": 600},
     },
     "standard": {
-        "lift": {"gaussians_per_object": 6000, "rigid_particles": 1500},
-        "mpm": {
-            "cells_across": 12,
-            "particles_per_cell_axis": 2,
-            "cfl": 0.4,
-            "substep_budget": 2000,
-        },
-        "pbd": {"particles_across": 14, "iterations": 5, "substeps": 4, "max_particles": 40000},
+        "lift": {"gaussians_per_object": 6000},
+        "mpm": {"cells_across": 16, "particles_per_cell_axis": 2, "cfl": 0.4, "substep_budget": 4000},
+        "pbd": {"particles_across": 14, "iterations": 4, "max_particles": 200000},
         "rigid": {"substeps": 16, "iterations": 12},
         "render": {"resolution_scale": 1.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 96, "sky_gaussians": 2000},
     },
     "high": {
-        "lift": {"gaussians_per_object": 20000, "rigid_particles": 4000},
-        "mpm": {
-            "cells_across": 24,
-            "particles_per_cell_axis": 2,
-            "cfl": 0.3,
-            "substep_budget": 8000,
-        },
-        "pbd": {"particles_across": 24, "iterations": 8, "substeps": 8, "max_particles": 200000},
+        "lift": {"gaussians_per_object": 20000},
+        "mpm": {"cells_across": 32, "particles_per_cell_axis": 2, "cfl": 0.3, "substep_budget": 16000},
+        "pbd": {"particles_across": 24, "iterations": 8, "max_particles": 1000000},
         "rigid": {"substeps": 32, "iterations": 20},
         "render": {"resolution_scale": 2.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 192, "sky_gaussians": 5000},
     },
-}
+}  # fmt: skip
 
 
 def resolve(simulate: str, render: str, overrides: dict[str, dict[str, Any]] | None = None) -> dict:

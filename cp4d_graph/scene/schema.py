@@ -57,7 +57,6 @@ class PlasticMaterial:
     yield_stress: float
     nu: float = 0.3
     hardening: float = 0.0
-    model: str = "fixed_corotated"
     friction: float = 0.3
     kind: ClassVar[str] = "plastic"
     solver: ClassVar[str | None] = "mpm"

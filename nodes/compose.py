@@ -1,0 +1,140 @@
+"""``compose``: the objects and the background in one world frame.
+
+Produces the static background G_b (procedural ground + sky, or the user's 3DGS PLY,
+plus every static object's Gaussians baked in at its pose) and the per-object similarity
+transform (S, P) that maps each simulated object into the background:
+x_world = S (x_sim - c0) + c0 + P, with c0 the object's centre of mass at t = 0.  Today
+S and P come from the scene file (identity by default); the text-driven stage will estimate
+them (paper Sec. "Automated 4D Scene Composition") and feed the same fields.  It also
+records where everything goes over time (world bounds per object), which ``render`` uses
+to aim cameras and size the ground.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from cp4d_graph.contract import node
+from cp4d_graph.scene.geometry import rotation_matrix
+from nodes import background as B
+
+VERSION = "1"
+
+
+def object_bounds(
+    sim: xr.Dataset, lift: xr.Dataset, objects: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """World bounds (object, xyz) over the whole run (particles, or COM +- the body's radius)."""
+    k = len(objects)
+    lo, hi = np.full((k, 3), np.inf), np.full((k, 3), -np.inf)
+    if "position" in sim:
+        x = sim["position"].values
+        owner = sim["particle_object"].values
+        for j in range(k):
+            sel = owner == j
+            if sel.any():
+                xs = x[:, sel].reshape(-1, 3)
+                lo[j], hi[j] = np.nanmin(xs, axis=0), np.nanmax(xs, axis=0)
+    gpos = lift["position"].values
+    gobj = lift["gaussian_object"].values
+    com = sim["com"].values
+    for j in range(k):
+        sel = gobj == j
+        if sel.any():
+            r = float(np.max(np.linalg.norm(gpos[sel], axis=1)))
+            c = com[:, j]
+            lo[j] = np.minimum(lo[j], np.nanmin(c, axis=0) - r)
+            hi[j] = np.maximum(hi[j], np.nanmax(c, axis=0) + r)
+    return lo, hi
+
+
+@node(
+    "compose",
+    version=VERSION,
+    params={
+        "objects": "objects",
+        "similarity": "similarity",
+        "look": "ground.look",
+        "background": "background",
+        "settings": "settings.background",
+    },
+    inputs={"lift": "lift", "simulate": "simulate"},
+)
+def compose(ctx, lift, simulate, *, objects, similarity, look, background, settings) -> xr.Dataset:
+    """Background Gaussians in the world and the per-object similarity transforms."""
+    S = np.array([similarity[n]["scale"] for n in objects], dtype=float)
+    P = np.array([similarity[n]["translation"] for n in objects], dtype=float)
+    c0 = simulate["com"].values[0]
+    lo, hi = object_bounds(simulate, lift, objects)
+    # Bounds after the similarity.
+    lo_w = S[:, None] * (lo - c0) + c0 + P
+    hi_w = S[:, None] * (hi - c0) + c0 + P
+    finite = np.isfinite(lo_w).all(axis=1) & np.isfinite(hi_w).all(axis=1)
+    slo = lo_w[finite].min(axis=0) if finite.any() else np.zeros(3)
+    shi = hi_w[finite].max(axis=0) if finite.any() else np.zeros(3)
+    center = 0.5 * (slo + shi)
+    radius = max(0.5 * float(np.linalg.norm(shi - slo)), 0.1)
+    parts = []
+    kind = "procedural"
+    if background is not None and background.get("splats"):
+        from cp4d_graph.splats import read_splats
+
+        parts.append(_plain(read_splats(background["splats"]["path"])))
+        kind = "user PLY"
+    elif look is not None and look["texture"] != "none":
+        size = look["size"] or max(12.0, 8.0 * 2 * radius)
+        parts.append(
+            B.ground_splats(look["height"], (center[0], center[2]), size, int(settings["ground_gaussians_per_axis"]),
+                            look["texture"], look["color"])
+        )  # fmt: skip
+    sky = None if background is None else background.get("sky")
+    if sky is not None:
+        floor = look["height"] if look is not None else None
+        parts.append(B.sky_splats(center, max(50.0, 20.0 * radius), int(settings["sky_gaussians"]), sky["zenith"],
+                                  sky["horizon"], floor_y=floor))  # fmt: skip
+    # Static objects never move: bake their Gaussians into G_b at their pose.
+    solver = simulate["solver"].values
+    gobj = lift["gaussian_object"].values
+    for j in range(len(objects)):
+        if solver[j] != "static":
+            continue
+        sel = gobj == j
+        R = rotation_matrix(simulate["orientation"].values[0, j])
+        t = simulate["com"].values[0, j]
+        loc = lift.isel(gaussian=np.flatnonzero(sel))
+        from cp4d_graph.splats import transform_splats
+
+        ds = transform_splats(_plain(loc), R=R, t=t)
+        ds = transform_splats(ds, s=S[j], t=(1 - S[j]) * c0[j] + P[j])
+        parts.append(_plain(ds))
+    g = B.concat(parts)
+    out = g.assign(
+        similarity_scale=(("object",), S),
+        similarity_translation=(("object", "xyz"), P),
+        similarity_center=(("object", "xyz"), c0),
+        bounds_lo=(("object", "xyz"), lo_w),
+        bounds_hi=(("object", "xyz"), hi_w),
+        scene_center=(("xyz",), center),
+        scene_radius=((), radius),
+    ).assign_coords(object=list(objects))
+    out.attrs.update({"background": kind, "similarity": "x_world = S (x - c0) + c0 + P"})
+    for v in (
+        "position",
+        "scale",
+        "similarity_translation",
+        "similarity_center",
+        "bounds_lo",
+        "bounds_hi",
+        "scene_center",
+        "scene_radius",
+    ):
+        out[v].attrs["units"] = "m"
+    return out
+
+
+def _plain(ds: xr.Dataset) -> xr.Dataset:
+    """Only the five splat variables (drops SH and bookkeeping), float64."""
+    return B.splat_dataset(
+        *(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color"))
+    )

@@ -1,0 +1,198 @@
+"""``lift``: every object becomes Gaussians (for rendering) and simulation particles (MPM,
+PBD) or a body's surface Gaussians (rigid, static), all in the object's local frame.
+
+Local frame: the shape's own frame, centred on its centroid (see cp4d_graph/scene/shapes.py).
+``simulate`` places it in the world with the object's position and orientation, so an edit
+of a position, a velocity or a material never recomputes ``lift``.
+
+Particles fill the shape on a cubic lattice.  MPM: spacing dx / particles_per_cell_axis,
+with dx = (smallest MPM object extent) / cells_across, the same rule the MPM solver uses
+for its grid.  PBD: spacing = (smallest fluid extent) / particles_across (the nozzle
+diameter for an emitter that starts empty).  Particle volumes divide the shape's exact
+volume, so the mass is exact.  MPM and PBD particles each carry one Gaussian (position,
+covariance, colour): ``render`` moves those with the particles and deforms MPM ones by F.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from cp4d_graph.contract import node
+from nodes.shapes import primitive_size, shape_from_params
+
+VERSION = "1"
+
+
+def lattice(shape, spacing: float) -> np.ndarray:
+    """Lattice points (cell centres of pitch ``spacing``) inside a local-frame shape.
+
+    The lattice is centred on the shape, so a box of n * spacing gets exactly n^3 points."""
+    h = shape.half_extents()
+    axes = []
+    for hi in h:
+        n = max(int(np.floor(2 * hi / spacing + 1e-9)), 1)
+        axes.append((np.arange(n) - 0.5 * (n - 1)) * spacing)
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = g[shape.inside(g)]
+    if len(inside) == 0:  # thinner than one spacing: keep the centre particle
+        inside = np.zeros((1, 3))
+    return inside
+
+
+def _surface_splats(shape, n: int, color, seed: int) -> xr.Dataset:
+    from cp4d_graph import splats as G
+    from cp4d_graph.scene import shapes as SH
+
+    if isinstance(shape, SH.MeshShape):
+        return G.splats_from_mesh(shape.mesh, n, color=color, seed=seed)
+    if isinstance(shape, SH.SplatShape):
+        ds = G.read_splats(shape.path)
+        c = ds["position"].values.mean(axis=0) * shape.scale
+        return G.transform_splats(ds, s=shape.scale, t=-c)
+    return G.primitive_splats(shape.kind, primitive_size(shape), n, color=color, seed=seed)
+
+
+def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
+    """Particles of a shape plus one Gaussian per particle (from the file for splat shapes)."""
+    from cp4d_graph.scene import shapes as SH
+
+    if isinstance(shape, SH.SplatShape):
+        from cp4d_graph.splats import read_splats
+
+        ds = read_splats(shape.path)
+        x = ds["position"].values * shape.scale
+        x = x - x.mean(axis=0)
+        return (
+            x,
+            ds["scale"].values * shape.scale,
+            ds["rotation"].values,
+            ds["opacity"].values,
+            ds["color"].values,
+        )
+    x = lattice(shape, spacing)
+    n = len(x)
+    shade = 0.85 + 0.15 * rng.random(n)
+    col = np.clip(np.asarray(color)[None, :] * shade[:, None], 0, 1)
+    return (
+        x,
+        np.full((n, 3), 0.6 * spacing),
+        np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
+        np.full(n, 0.9),
+        col,
+    )
+
+
+def particle_spacings(objects, geometry, cells_across, ppc, particles_across) -> dict[str, float]:
+    """Particle spacing per MPM/PBD object (the rules in the module docstring)."""
+    out: dict[str, float] = {}
+    extents = {}
+    for name in objects:
+        g = geometry[name]
+        if g["shape"] is not None:
+            extents[name] = 2.0 * float(np.min(shape_from_params(g["shape"]).half_extents()))
+        elif "emitter_radius" in g:
+            extents[name] = 2.0 * g["emitter_radius"]
+    mpm = [n for n in objects if geometry[n]["solver"] == "mpm"]
+    pbd = [n for n in objects if geometry[n]["solver"] == "pbd"]
+    if mpm:
+        dx = min(extents[n] for n in mpm) / cells_across
+        out.update({n: dx / ppc for n in mpm})
+    if pbd:
+        s = min(extents[n] for n in pbd) / particles_across
+        out.update({n: s for n in pbd})
+    return out
+
+
+@node(
+    "lift",
+    version=VERSION,
+    params={
+        "objects": "objects",
+        "geometry": "geometry",
+        "lift": "settings.lift",
+        "cells_across": "settings.mpm.cells_across",
+        "ppc": "settings.mpm.particles_per_cell_axis",
+        "particles_across": "settings.pbd.particles_across",
+    },
+)
+def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -> xr.Dataset:
+    """Objects -> local-frame Gaussians and simulation particles."""
+    rng = ctx.rng()
+    spacing = particle_spacings(objects, geometry, cells_across, ppc, particles_across)
+    g_parts, g_obj = [], []
+    p_parts: list[tuple] = []
+    p_obj, p_vol = [], []
+    volume = np.zeros(len(objects))
+    for i, name in enumerate(objects):
+        g = geometry[name]
+        if g["shape"] is None:  # a fluid that starts empty
+            volume[i] = 0.0
+            continue
+        shape = shape_from_params(g["shape"])
+        volume[i] = shape.volume()
+        if g["solver"] in ("rigid", "static"):
+            ds = _surface_splats(
+                shape, int(lift["gaussians_per_object"]), g["color"], ctx.seed % 2**31 + i
+            )
+            g_parts.append(ds)
+            g_obj.append(np.full(ds.sizes["gaussian"], i, dtype=np.int32))
+        else:
+            arrays = _particle_splats(shape, spacing[name], g["color"], rng)
+            n = len(arrays[0])
+            p_parts.append(arrays)
+            p_obj.append(np.full(n, i, dtype=np.int32))
+            p_vol.append(np.full(n, volume[i] / n))
+
+    def cat(parts, k, width):
+        return np.concatenate([p[k] for p in parts]) if parts else np.zeros((0,) + width)
+
+    names = ("position", "scale", "rotation", "opacity", "color")
+    widths = ((3,), (3,), (4,), (), (3,))
+    gvars = {
+        k: np.concatenate([d[k].values for d in g_parts]) if g_parts else np.zeros((0,) + w)
+        for k, w in zip(names, widths)
+    }
+    pvars = {k: cat(p_parts, j, w) for j, (k, w) in enumerate(zip(names, widths))}
+    gdims = {
+        "position": ("xyz",),
+        "scale": ("xyz",),
+        "rotation": ("quat",),
+        "opacity": (),
+        "color": ("rgb",),
+    }
+    data = {}
+    for k in names:
+        data[k] = (("gaussian",) + gdims[k], gvars[k])
+        data[f"particle_{k}"] = (("particle",) + gdims[k], pvars[k])
+    data["gaussian_object"] = (
+        ("gaussian",),
+        np.concatenate(g_obj) if g_obj else np.zeros(0, np.int32),
+    )
+    data["particle_object"] = (
+        ("particle",),
+        np.concatenate(p_obj) if p_obj else np.zeros(0, np.int32),
+    )
+    data["particle_volume"] = (("particle",), np.concatenate(p_vol) if p_vol else np.zeros(0))
+    data["volume"] = (("object",), volume)
+    data["spacing"] = (("object",), np.array([spacing.get(n, np.nan) for n in objects]))
+    data["solver"] = (("object",), np.array([geometry[n]["solver"] for n in objects]))
+    data["object_color"] = (
+        ("object", "rgb"),
+        np.array([geometry[n]["color"] for n in objects], dtype=float),
+    )
+    ds = xr.Dataset(
+        data,
+        coords={
+            "object": list(objects),
+            "xyz": ["x", "y", "z"],
+            "quat": ["w", "x", "y", "z"],
+            "rgb": ["r", "g", "b"],
+        },
+        attrs={"frame": "object-local (shape centroid at the origin)"},
+    )
+    for k in ("position", "scale", "particle_position", "particle_scale", "spacing"):
+        ds[k].attrs["units"] = "m"
+    ds["particle_volume"].attrs["units"] = "m^3"
+    ds["volume"].attrs["units"] = "m^3"
+    return ds

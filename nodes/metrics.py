@@ -1,0 +1,194 @@
+"""``metrics``: a physical-validity report per scene (a dataset's quality filter).
+
+All quantities are computed from the ``simulate`` artifact alone (plus the scene's
+colliders), so they are the same whichever solver produced the frames:
+
+- ``energy_drift``: (E(T) - E(0)) / E_ref and ``energy_gain``: max_t (E(t) - E(0)) / E_ref,
+  with E = kinetic + potential (-m g . com) + MPM elastic energy where reported, and
+  E_ref = max_t KE + (max_t PE - min_t PE), the energy the scene exchanges.  A gain is
+  unphysical; a loss is dissipation (contacts, plasticity, numerical damping).
+- ``max_penetration``: deepest point of any particle inside the ground, a static collider
+  or a rigid body (posed per frame), and the rigid solver's own contact depth.
+- ``volume_change(object)``: max_t |sum V0 det F / V0 - 1| for MPM objects.
+- ``momentum_error``: relative deviation of the total momentum from P(0) + M g t over the
+  frames before any object comes within ``contact_margin`` of the ground or a static
+  collider, i.e. where no external force but gravity acts (NaN when there are none).
+- ``substeps_<solver>``, ``wall_time_s``, ``peak_rss_bytes`` of the simulation.
+- ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import xarray as xr
+from numba import njit
+
+from cp4d_graph.contract import node
+from nodes.world import static_colliders
+
+VERSION = "1"
+ENERGY_GAIN_MAX = 0.05
+PENETRATION_MAX = 5e-3
+
+
+@njit(cache=True, nogil=True)
+def _deepest(points, planes, fields, data, poses):
+    from solvers.colliders import query
+
+    worst = 0.0
+    for i in range(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            continue
+        phi = query(x, y, z, planes, fields, data, poses)[0]
+        if -phi > worst:
+            worst = -phi
+    return worst
+
+
+def _meta(ds: xr.Dataset) -> dict:
+    cp = ds.attrs.get("cp4d", {})
+    if isinstance(cp, str):
+        cp = json.loads(cp)
+    return cp.get("meta", {}) if isinstance(cp, dict) else {}
+
+
+@node(
+    "metrics",
+    version=VERSION,
+    params={
+        "objects": "objects",
+        "geometry": "geometry",
+        "initial": "initial",
+        "materials": "materials",
+        "ground": "ground.collider",
+        "gravity": "gravity",
+    },
+    inputs={"simulate": "simulate", "lift": "lift"},
+)
+def metrics(
+    ctx, simulate, lift, *, objects, geometry, initial, materials, ground, gravity
+) -> xr.Dataset:
+    """The validity report (module docstring)."""
+    sim = simulate
+    g = np.asarray(gravity, dtype=float)
+    mass = sim["mass"].values
+    dyn = np.isfinite(mass)
+    ke = sim["kinetic_energy"].values[:, dyn].sum(axis=1)
+    pe = sim["potential_energy"].values[:, dyn].sum(axis=1)
+    el = sim["mpm_elastic_energy"].values if "mpm_elastic_energy" in sim else np.zeros_like(ke)
+    el = np.nan_to_num(el)
+    E = ke + pe + el
+    e_ref = max(float(ke.max()) + float(pe.max() - pe.min()), 1e-12)
+    drift = float((E[-1] - E[0]) / e_ref)
+    gain = float(max(0.0, (E - E[0]).max()) / e_ref)
+    # Penetration: particles against ground, static objects and rigid bodies per frame.
+    solver = sim["solver"].values
+    rigid = [j for j, s in enumerate(solver) if s == "rigid"]
+    pen = 0.0
+    if "position" in sim:
+        from nodes.simulate import _with_moving_bodies
+
+        base = static_colliders(objects, geometry, initial, materials, ground)
+        c, idx = _with_moving_bodies(
+            base, [objects[j] for j in rigid], geometry, initial, materials
+        )
+        arr = c.pack()
+        x = sim["position"].values
+        for t in range(x.shape[0]):
+            for jj, k in zip(rigid, idx):
+                c.set_pose(
+                    k,
+                    sim["com"].values[t, jj],
+                    sim["orientation"].values[t, jj],
+                    np.zeros(3),
+                    np.zeros(3),
+                )
+            if not c.is_empty:
+                pen = max(
+                    pen,
+                    float(
+                        _deepest(
+                            x[t].astype(np.float64), arr.planes, arr.fields, arr.data, arr.poses
+                        )
+                    ),
+                )
+    if "rigid_max_penetration" in sim:
+        pen = max(pen, float(np.nanmax(sim["rigid_max_penetration"].values)))
+    # Volume change of MPM objects.
+    vol = np.full(len(objects), np.nan)
+    if "F" in sim:
+        J = np.linalg.det(sim["F"].values.astype(np.float64))
+        owner = sim["particle_object"].values
+        for j, s in enumerate(solver):
+            if s == "mpm":
+                Jj = J[:, owner == j]
+                vol[j] = float(np.nanmax(np.abs(Jj.mean(axis=1) - 1.0)))
+    # Momentum error in free flight (before any external contact).
+    mom = _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g)
+    nan_free = bool(np.isfinite(sim["com"].values[:, dyn]).all())
+    spacing = (
+        np.nanmin(lift["spacing"].values) if np.isfinite(lift["spacing"].values).any() else np.inf
+    )
+    pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
+    meta = _meta(sim)
+    data = {
+        "energy": (("time",), E, {"units": "J", "long_name": "kinetic + potential + elastic"}),
+        "energy_drift": ((), drift),
+        "energy_gain": ((), gain),
+        "max_penetration": ((), pen, {"units": "m"}),
+        "volume_change": (("object",), vol),
+        "momentum_error": ((), mom),
+        "nan_free": ((), nan_free),
+        "valid": ((), bool(nan_free and gain <= ENERGY_GAIN_MAX and pen <= pen_limit)),
+        "wall_time_s": ((), float(meta.get("wall_time_s", np.nan)), {"units": "s"}),
+        "peak_rss_bytes": ((), float(meta.get("peak_rss_bytes", np.nan)), {"units": "B"}),
+    }
+    for v in sim.data_vars:
+        if v.startswith("substeps_"):
+            data[v] = ((), int(sim[v].values.sum()))
+    ds = xr.Dataset(data, coords={"object": list(objects), "time": sim["time"].values})
+    ds.attrs["thresholds"] = json.dumps(
+        {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
+    )
+    return ds
+
+
+def _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g) -> float:
+    """Relative |P(t) - P(0) - M g t| over the frames before any external contact."""
+    from nodes.compose import object_bounds
+
+    mass = sim["mass"].values
+    dyn = np.flatnonzero(np.isfinite(mass))
+    if not len(dyn):
+        return float("nan")
+    solver = sim["solver"].values
+    statics = [j for j, s in enumerate(solver) if s == "static"]
+    margin = 1e-3
+    T = sim.sizes["time"]
+    com, vel = sim["com"].values, sim["velocity"].values
+    # Per-frame lowest point and bounding box of each dynamic object.
+    lift_lo, lift_hi = object_bounds(sim.isel(time=[0]), lift, objects)
+    r = 0.5 * np.linalg.norm(lift_hi - lift_lo, axis=1)
+    stop = T
+    for t in range(T):
+        for j in dyn:
+            c = com[t, j]
+            if ground is not None and c[1] - r[j] <= ground["height"] + margin:
+                stop = min(stop, t)
+            for s in statics:
+                cs = np.asarray(initial[objects[s]]["position"])
+                if np.linalg.norm(c - cs) <= r[j] + r[s] + margin:
+                    stop = min(stop, t)
+        if stop < T:
+            break
+    if stop < 2:
+        return float("nan")
+    M = mass[dyn].sum()
+    P = (mass[dyn][None, :, None] * vel[:stop, dyn]).sum(axis=1)
+    t = sim["time"].values[:stop]
+    expect = P[0][None, :] + M * g[None, :] * t[:, None]
+    scale = np.linalg.norm(P[0]) + M * np.linalg.norm(g) * t[-1] + 1e-12
+    return float(np.max(np.linalg.norm(P - expect, axis=1)) / scale)

@@ -1,0 +1,417 @@
+"""Solver runners of ``simulate``: each turns scene parameters into a ``Run`` of frames.
+
+A runner is planned first (``plan_*``: sizes, budgets, infeasibility errors: no time
+stepping) and run second, so that ``simulate`` can refuse an infeasible scene before any
+solver has done any work.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nodes.shapes import shape_from_params
+from nodes.world import place
+from solvers.errors import ConfigError
+
+
+@dataclass
+class Run:
+    """Frames of one solver; T frames (t = 0 included), k objects, N particles."""
+
+    solver: str
+    objects: list[str]
+    com: np.ndarray  # (T, k, 3)
+    velocity: np.ndarray  # (T, k, 3)
+    mass: np.ndarray  # (k,)
+    kinetic: np.ndarray  # (T, k)
+    orientation: np.ndarray | None = None  # (T, k, 4) rigid only
+    angular_velocity: np.ndarray | None = None  # (T, k, 3) rigid only
+    positions: np.ndarray | None = None  # (T, N, 3) particles, NaN while unborn
+    F: np.ndarray | None = None  # (T, N, 3, 3) MPM only
+    particle_object: np.ndarray | None = None  # (N,) index into `objects`
+    substeps: np.ndarray | None = None  # (T,)
+    lift_index: np.ndarray | None = None  # (N,) row in lift's particle dim, -1 if emitted later
+    extra: dict[str, np.ndarray] = field(default_factory=dict)  # per-frame diagnostics (T,)
+    wall_time: float = 0.0
+
+
+def _mass_weighted(x: np.ndarray, m: np.ndarray, owner: np.ndarray, k: int) -> np.ndarray:
+    """Per-object mass-weighted means of per-particle rows (NaN rows ignored)."""
+    T = x.shape[0]
+    out = np.full((T, k, 3), np.nan)
+    for j in range(k):
+        sel = owner == j
+        if not sel.any():
+            continue
+        xs = x[:, sel]
+        w = np.where(np.isnan(xs[..., 0]), 0.0, m[sel][None, :])
+        tot = w.sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[:, j] = np.nansum(xs * w[..., None], axis=1) / tot[:, None]
+    return out
+
+
+def particle_run(solver, names, x, v, m, owner, substeps, F=None, extra=None, wall=0.0) -> Run:
+    k = len(names)
+    com = _mass_weighted(x, m, owner, k)
+    vel = _mass_weighted(v, m, owner, k)
+    ke = np.zeros((x.shape[0], k))
+    for j in range(k):
+        sel = owner == j
+        ke[:, j] = 0.5 * np.nansum(
+            m[sel][None, :] * np.einsum("tni,tni->tn", v[:, sel], v[:, sel]), axis=1
+        )
+    mass = np.array([m[owner == j].sum() for j in range(k)])
+    return Run(solver, list(names), com, vel, mass, ke, positions=x, F=F, particle_object=owner,
+               substeps=substeps, extra=extra or {}, wall_time=wall)  # fmt: skip
+
+
+# --- rigid -----------------------------------------------------------------------------
+
+
+def rigid_bodies(names, geometry, initial, materials):
+    """solvers.rigid Bodies of the scene's rigid objects (analytic mass for primitives)."""
+    from solvers.rigid import Body
+
+    from cp4d_graph.scene import shapes as SH
+
+    bodies = []
+    for n in names:
+        shape = shape_from_params(geometry[n]["shape"])
+        m, ini = materials[n], initial[n]
+        kw = dict(
+            name=n,
+            density=m["density"],
+            position=tuple(ini["position"]),
+            orientation=tuple(ini["orientation"]),
+            velocity=tuple(ini["velocity"]),
+            angular_velocity=tuple(ini["angular_velocity"]),
+            restitution=m["restitution"],
+            friction=m["friction"],
+            linear_damping=m["linear_damping"],
+            angular_damping=m["angular_damping"],
+        )
+        if isinstance(shape, SH.Sphere):
+            b = Body.sphere(shape.radius, **kw)
+        elif isinstance(shape, SH.Box):
+            b = Body.box(tuple(shape.half_extents()), **kw)
+        elif isinstance(shape, SH.Cylinder):
+            b = Body.cylinder(shape.radius, shape.height, **kw)
+        elif isinstance(shape, SH.Capsule):
+            b = Body.capsule(shape.radius, shape.height, **kw)
+        elif isinstance(shape, SH.MeshShape):
+            b = Body.from_mesh(shape.mesh, **kw)
+        else:  # splats: the paper's particle sums over the Gaussian centres
+            pts = shape.points
+            vol = shape.volume() / len(pts)
+            kw.pop("density")
+            b = Body.from_particles(pts, masses=np.full(len(pts), m["density"] * vol), **kw)
+        bodies.append(b)
+    return bodies
+
+
+def plan_rigid(names, geometry, initial, materials, colliders, gravity, fps, settings):
+    from solvers.rigid import World
+
+    world = World(
+        colliders=colliders,
+        gravity=tuple(gravity),
+        max_dt=1.0 / (fps * settings["substeps"]),
+        iterations=int(settings["iterations"]),
+    )
+    for b in rigid_bodies(names, geometry, initial, materials):
+        world.add(b)
+    return world
+
+
+def run_rigid(world, names, n_frames: int, fps: int, record_track: bool) -> Run:
+    t0 = time.perf_counter()
+    r = world.run(n_frames - 1, fps, record_track=record_track)
+    wall = time.perf_counter() - t0
+    mass = np.array([b.mass.mass for b in world.bodies])
+    v = r.velocity
+    w = r.angular_velocity
+    ke = 0.5 * mass[None, :] * np.einsum("tki,tki->tk", v, v)
+    # Rotational part: 1/2 w . I_world w with I_world = R I R^T.
+    from cp4d_graph.scene.geometry import rotation_matrix
+
+    for j, b in enumerate(world.bodies):
+        inertia = np.asarray(b.mass.inertia)
+        for t in range(r.orientation.shape[0]):
+            R = rotation_matrix(r.orientation[t, j])
+            ke[t, j] += 0.5 * w[t, j] @ (R @ inertia @ R.T) @ w[t, j]
+    run = Run("rigid", list(names), r.position, v, mass, ke, orientation=r.orientation,
+              angular_velocity=w, substeps=np.asarray(r.substeps, dtype=np.int64),
+              extra={"rigid_max_penetration": np.asarray(r.max_penetration, dtype=float),
+                     "rigid_contacts": np.asarray(r.contact_count).sum(axis=1).astype(float)},
+              wall_time=wall)  # fmt: skip
+    run.track = r.track  # type: ignore[attr-defined]
+    return run
+
+
+# --- PBD -------------------------------------------------------------------------------
+
+
+def plan_pbd(
+    names,
+    lift,
+    initial,
+    materials,
+    colliders,
+    pose_track,
+    gravity,
+    n_frames,
+    fps,
+    preset,
+    settings,
+    seed,
+):
+    """A planned PBFSolver for the scene's fluids (one solver: fluids interact)."""
+    from solvers.pbd import Emitter, FluidEffects, FluidMaterial, FluidVolume, PBFSolver
+
+    mats = [materials[n] for n in names]
+    keys = (
+        "rest_density",
+        "viscosity",
+        "cohesion",
+        "surface_tension",
+        "turbulence",
+        "noise",
+        "flow",
+    )
+    if any(tuple(str(m[k]) for k in keys) != tuple(str(mats[0][k]) for k in keys) for m in mats):
+        raise ConfigError(
+            f"fluid objects {names} have different fluid constants; one PBD solver simulates "
+            "all fluids of a scene together, so give them the same rest_density, viscosity and effects"
+        )
+    emitting = [n for n in names if materials[n].get("emitter")]
+    if len(emitting) > 1:
+        raise ConfigError(
+            f"fluid objects {emitting} each have an emitter; at most one emitter per scene is supported"
+        )
+    obj_index = {n: i for i, n in enumerate(lift["object"].values.tolist())}
+    owner_all = lift["particle_object"].values
+    x_local = lift["particle_position"].values
+    volumes, order, lift_rows = [], [], []
+    spacing = None
+    for n in names:
+        sel = owner_all == obj_index[n]
+        spacing = float(lift["spacing"].values[obj_index[n]])
+        if sel.any():
+            lift_rows.append(np.flatnonzero(sel))
+            pts = place(x_local[sel], initial[n])
+            volumes.append(FluidVolume.points(pts, velocity=tuple(initial[n]["velocity"]), name=n))
+            order.append(n)
+    m0 = mats[0]
+    flow = np.asarray(m0["flow"], dtype=float)
+    fnorm = float(np.linalg.norm(flow))
+    effects = FluidEffects(
+        cohesion=m0["cohesion"],
+        surface_tension=m0["surface_tension"],
+        turbulence=m0["turbulence"],
+        flow=fnorm,
+        flow_direction=tuple(flow / fnorm) if fnorm > 0 else (1.0, 0.0, 0.0),
+        noise=m0["noise"],
+        noise_seed=int(seed % 2**31),
+    )
+    emitters = []
+    for n in emitting:
+        e = materials[n]["emitter"]
+        v = np.asarray(e["velocity"], dtype=float)
+        emitters.append(
+            Emitter(
+                center=tuple(initial[n]["position"]),
+                direction=tuple(v / np.linalg.norm(v))
+                if np.linalg.norm(v) > 0
+                else (0.0, -1.0, 0.0),
+                radius=e["radius"],
+                flow_rate=e["rate"],
+                start=e["start"],
+                stop=e["stop"] if e["stop"] is not None else math.inf,
+                budget=int(settings["max_particles"]),
+                name=n,
+            )
+        )
+    solver = PBFSolver(
+        volumes=volumes,
+        emitters=emitters,
+        material=FluidMaterial(rest_density=m0["rest_density"], viscosity=m0["viscosity"]),
+        effects=effects,
+        preset=preset,
+        particle_radius=0.5 * spacing,
+        iterations=int(settings["iterations"]),
+        colliders=None if colliders.is_empty else colliders,
+        pose_track=pose_track,
+        gravity=tuple(gravity),
+        name=names[0],
+    )
+    solver.plan(n_frames=n_frames, fps=fps)
+    owners = order + emitting  # volumes first in order, then the emitter's particles
+    rows = np.concatenate(lift_rows) if lift_rows else np.zeros(0, dtype=np.int64)
+    return solver, owners, rows
+
+
+def run_pbd(solver, owners, names, n_frames: int, fps: int, lift_rows: np.ndarray) -> Run:
+    t0 = time.perf_counter()
+    res = solver.run(n_frames, fps)
+    wall = time.perf_counter() - t0
+    x, v = res.padded()
+    n_vol = [len(vol.sample(0.0)) if vol.kind == "points" else 0 for vol in solver.volumes]
+    owner = np.empty(x.shape[1], dtype=np.int64)
+    start = 0
+    for name, cnt in zip(owners, n_vol):
+        owner[start : start + cnt] = names.index(name)
+        start += cnt
+    if start < len(owner):
+        owner[start:] = names.index(owners[-1])
+    m = np.full(x.shape[1], float(solver.mass))  # PBF's lattice-consistent particle mass
+    diags = res.diagnostics
+    sub = np.array([d.substeps for d in diags], dtype=np.int64)
+    extra = {
+        "pbd_density_error_mean": np.array([d.density_error_mean for d in diags], dtype=float),
+        "pbd_density_error_max": np.array([d.density_error_max for d in diags], dtype=float),
+        "pbd_particles": np.array([d.n_particles for d in diags], dtype=float),
+    }
+    run = particle_run("pbd", names, x, v, m, owner, sub, extra=extra, wall=wall)
+    run.lift_index = np.full(x.shape[1], -1, dtype=np.int64)
+    run.lift_index[: len(lift_rows)] = lift_rows
+    return run
+
+
+# --- MPM -------------------------------------------------------------------------------
+
+_MODELS = {
+    "fixed_corotated": "fixed_corotated",
+    "neo_hookean": "neo_hookean",
+    "stvk": "stvk_hencky",
+}
+
+
+def mpm_api():
+    """The MPM solver's public names (``solvers.mpm``; submodules while its ``__init__`` is bare)."""
+    import types
+
+    import solvers.mpm as M
+
+    if hasattr(M, "MPMSimulator"):
+        return M
+    from solvers.mpm import materials, presets, shapes, simulator
+
+    ns = types.SimpleNamespace()
+    for mod in (materials, presets, shapes, simulator):
+        ns.__dict__.update({k: v for k, v in vars(mod).items() if not k.startswith("_")})
+    return ns
+
+
+def mpm_material(m: dict[str, Any], name: str):
+    M = mpm_api()
+
+    kind = m["kind"]
+    if kind == "elastic":
+        return M.ElasticMaterial(E=m["E"], nu=m["nu"], rho=m["density"], model=_MODELS[m["model"]])
+    if kind == "plastic":
+        return M.PlasticMaterial(E=m["E"], nu=m["nu"], rho=m["density"], yield_stress=m["yield_stress"],
+                                 hardening=m["hardening"])  # fmt: skip
+    if kind == "granular":
+        return M.GranularMaterial(E=m["E"], nu=m["nu"], rho=m["density"], friction_angle=m["friction_angle"],
+                                  cohesion=m["cohesion"])  # fmt: skip
+    if kind == "snow":
+        return M.SnowMaterial(E=m["E"], nu=m["nu"], rho=m["density"], theta_c=m["theta_c"],
+                              theta_s=m["theta_s"], hardening=m["hardening"])  # fmt: skip
+    raise ConfigError(f"object {name!r}: material kind {kind!r} is not an MPM material")
+
+
+def plan_mpm(names, lift, initial, materials, colliders, gravity, n_frames, fps, preset, settings):
+    """A planned MPMSimulator over every MPM object (one grid: they interact)."""
+    M = mpm_api()
+
+    obj_index = {n: i for i, n in enumerate(lift["object"].values.tolist())}
+    owner_all = lift["particle_object"].values
+    x_local = lift["particle_position"].values
+    vol_all = lift["particle_volume"].values
+    objs, rows = [], []
+    for n in names:
+        sel = owner_all == obj_index[n]
+        rows.append(np.flatnonzero(sel))
+        pts = place(x_local[sel], initial[n])
+        ini = initial[n]
+        # Rigid initial spin as a per-particle velocity field v = v0 + w x (x - c).
+        c = np.asarray(ini["position"], dtype=float)
+        v = np.asarray(ini["velocity"], dtype=float) + np.cross(
+            np.asarray(ini["angular_velocity"]), pts - c
+        )
+        objs.append(
+            M.MPMObject(
+                name=n,
+                material=mpm_material(materials[n], n),
+                shape=M.ParticleShape(pts, vol_all[sel]),
+                velocity=v,
+            )
+        )
+    names_map = {"cells_across": "cells_across", "particles_per_cell_axis": "ppc", "cfl": "cfl",
+                 "substep_budget": "max_substeps"}  # fmt: skip
+    base = M.PRESETS[preset]
+    p = base.with_(**{names_map[k]: settings[k] for k in names_map if k in settings})
+    sim = M.MPMSimulator(objs, preset=p, colliders=None if colliders.is_empty else colliders,
+                         gravity=tuple(gravity), fps=fps, duration=(n_frames - 1) / fps)  # fmt: skip
+    # Particle masses as the solver sees them: rho * V0 per particle.
+    sim.spine_mass = np.concatenate(
+        [np.full(len(r), materials[n]["density"]) * vol_all[r] for n, r in zip(names, rows)]
+    )
+    sim.plan()
+    sim.lift_index = np.concatenate(rows)  # particles keep the order they were given in
+    return sim
+
+
+def mpm_frame(sim, out_x, out_v, out_F, diag, store) -> None:
+    """Append one MPM frame (state and diagnostics) to ``store``."""
+    store["x"].append(np.asarray(out_x, dtype=np.float64))
+    store["v"].append(np.asarray(out_v, dtype=np.float64))
+    store["F"].append(np.asarray(out_F, dtype=np.float32))
+    store["substeps"].append(int(diag.get("substeps", 0)))
+    for k, key in (("mpm_elastic_energy", "elastic_energy"), ("mpm_J_min", "J_min"), ("mpm_J_max", "J_max"),
+                   ("mpm_max_cfl", "max_cfl")):  # fmt: skip
+        store[k].append(float(diag.get(key, np.nan)))
+
+
+def new_store() -> dict[str, list]:
+    return {
+        k: []
+        for k in (
+            "x",
+            "v",
+            "F",
+            "substeps",
+            "mpm_elastic_energy",
+            "mpm_J_min",
+            "mpm_J_max",
+            "mpm_max_cfl",
+        )
+    }
+
+
+def mpm_run_from_store(sim, names, store, wall) -> Run:
+    owner = np.empty(sim.plan().n_particles, dtype=np.int64)
+    for n, sl in sim.plan().object_slices.items():
+        owner[sl] = names.index(n)
+    x, v, F = np.stack(store["x"]), np.stack(store["v"]), np.stack(store["F"])
+    extra = {k: np.asarray(store[k]) for k in store if k.startswith("mpm_")}
+    run = particle_run("mpm", names, x, v, sim.spine_mass, owner, np.asarray(store["substeps"], dtype=np.int64),
+                       F=F, extra=extra, wall=wall)  # fmt: skip
+    run.lift_index = sim.lift_index
+    return run
+
+
+def run_mpm(sim, names, n_frames: int) -> Run:
+    """All frames of a planned MPM simulation (frame 0 = the initial state)."""
+    t0 = time.perf_counter()
+    store = new_store()
+    mpm_frame(sim, sim.x, sim.v, sim.F, {**sim.diagnostics(), "substeps": 0, "max_cfl": 0.0}, store)
+    for out in sim.frames(n_frames - 1):
+        mpm_frame(sim, out.x, out.v, out.F, out.diagnostics, store)
+    return mpm_run_from_store(sim, names, store, time.perf_counter() - t0)
