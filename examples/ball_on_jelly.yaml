@@ -6,13 +6,13 @@ fps: 30
 ground: {height: 0.0, friction: 0.5, texture: checker}
 objects:
   - name: jelly
-    shape: {box: {extents: [0.3, 0.16, 0.3]}}
-    position: [0, 0.08, 0]
+    shape: {box: {extents: [0.2, 0.2, 0.2]}}
+    position: [0, 0.1, 0]
     color: [0.25, 0.8, 0.4]
     material: {kind: elastic, E: 4.0e4, nu: 0.3, density: 1000}
   - name: ball
-    shape: {sphere: {radius: 0.06}}
-    position: [0, 0.45, 0]
+    shape: {sphere: {radius: 0.05}}
+    position: [0, 0.4, 0]
     color: [0.8, 0.1, 0.1]
     material: {kind: rigid, density: 3000, restitution: 0.2, friction: 0.5}
 cameras:

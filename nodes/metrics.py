@@ -27,6 +27,7 @@ from numba import njit
 
 from cp4d_graph.contract import node
 from nodes.world import static_colliders
+from solvers.colliders import query
 
 VERSION = "1"
 ENERGY_GAIN_MAX = 0.05
@@ -35,8 +36,6 @@ PENETRATION_MAX = 5e-3
 
 @njit(cache=True, nogil=True)
 def _deepest(points, planes, fields, data, poses):
-    from solvers.colliders import query
-
     worst = 0.0
     for i in range(points.shape[0]):
         x, y, z = points[i, 0], points[i, 1], points[i, 2]

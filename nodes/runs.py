@@ -157,6 +157,20 @@ def run_rigid(world, names, n_frames: int, fps: int, record_track: bool) -> Run:
 # --- PBD -------------------------------------------------------------------------------
 
 
+def fluid_domain(
+    lo: np.ndarray, hi: np.ndarray, ground: dict | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """PBD's walls: the scene's t = 0 bounds (every object, so containers count) grown by a
+    quarter of the scene size (at least 5 cm) on the sides and the top, with the floor on
+    the ground.  Fluid that would leave this box is clamped to it (documented behaviour)."""
+    size = float(np.max(hi - lo))
+    pad = max(0.25 * size, 0.05)
+    lo2, hi2 = lo - pad, hi + pad
+    if ground is not None:
+        lo2[1] = ground["height"]
+    return lo2, hi2
+
+
 def plan_pbd(
     names,
     lift,
@@ -170,9 +184,10 @@ def plan_pbd(
     preset,
     settings,
     seed,
+    domain,
 ):
     """A planned PBFSolver for the scene's fluids (one solver: fluids interact)."""
-    from solvers.pbd import Emitter, FluidEffects, FluidMaterial, FluidVolume, PBFSolver
+    from solvers.pbd import Domain, Emitter, FluidEffects, FluidMaterial, FluidVolume, PBFSolver
 
     mats = [materials[n] for n in names]
     keys = (
@@ -245,6 +260,7 @@ def plan_pbd(
         preset=preset,
         particle_radius=0.5 * spacing,
         iterations=int(settings["iterations"]),
+        domain=Domain(tuple(domain[0]), tuple(domain[1])),
         colliders=None if colliders.is_empty else colliders,
         pose_track=pose_track,
         gravity=tuple(gravity),
@@ -370,9 +386,10 @@ def plan_mpm(names, lift, initial, materials, colliders, gravity, n_frames, fps,
 
 def mpm_frame(sim, out_x, out_v, out_F, diag, store) -> None:
     """Append one MPM frame (state and diagnostics) to ``store``."""
-    store["x"].append(np.asarray(out_x, dtype=np.float64))
-    store["v"].append(np.asarray(out_v, dtype=np.float64))
-    store["F"].append(np.asarray(out_F, dtype=np.float32))
+    # Copies: the solver's live state arrays change in place with the next substep.
+    store["x"].append(np.array(out_x, dtype=np.float64, copy=True))
+    store["v"].append(np.array(out_v, dtype=np.float64, copy=True))
+    store["F"].append(np.array(out_F, dtype=np.float32, copy=True))
     store["substeps"].append(int(diag.get("substeps", 0)))
     for k, key in (("mpm_elastic_energy", "elastic_energy"), ("mpm_J_min", "J_min"), ("mpm_J_max", "J_max"),
                    ("mpm_max_cfl", "max_cfl")):  # fmt: skip

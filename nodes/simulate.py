@@ -124,20 +124,11 @@ def simulate(
     if by["pbd"]:
         # Planned with the moving bodies at their initial poses; the track is attached after
         # the rigid run (planning only sizes the domain and checks budgets).
-        pbd_plan = runs.plan_pbd(
-            by["pbd"],
-            lift,
-            initial,
-            materials,
-            moving,
-            None,
-            gravity,
-            n_frames,
-            fps,
-            preset,
-            pbd,
-            seed,
-        )
+        from nodes.world import world_bounds
+
+        domain = runs.fluid_domain(*world_bounds(objects, geometry, initial), ground)
+        pbd_plan = runs.plan_pbd(by["pbd"], lift, initial, materials, moving, None, gravity, n_frames, fps, preset,
+                                 pbd, seed, domain)  # fmt: skip
     # 2. Run: rigid first (it drives the others), lockstep where rigid meets MPM.
     results: list[runs.Run] = []
     track = None
