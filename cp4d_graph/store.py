@@ -310,7 +310,6 @@ class ArtifactStore:
         Returns ``False`` when another writer published the same key first (its
         artifact is kept; pure nodes make the two identical in data).
         """
-        import xarray as xr
         import zarr
 
         group = staging / "group"
@@ -324,9 +323,16 @@ class ArtifactStore:
         if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
             os.rename(files_dir, group / FILES_DIR)
         zarr.consolidate_metadata(group)
-        back = xr.open_zarr(group, consolidated=True, chunks=None)
-        if set(back.data_vars) != set(ds.data_vars) or dict(back.sizes) != dict(ds.sizes):
-            raise RuntimeError(f"{node}/{key}: read-back differs from what was written")
+        # Verify before publishing: the consolidated metadata (what readers open) must
+        # describe every variable with its shape. Parsing JSON is enough; the bytes
+        # themselves are pinned by the manifest below.
+        meta = json.loads((group / "zarr.json").read_text())
+        arrays = (meta.get("consolidated_metadata") or {}).get("metadata", {})
+        for name, var in ds.variables.items():
+            if name not in arrays or tuple(arrays[name].get("shape", ())) != var.shape:
+                raise RuntimeError(
+                    f"{node}/{key}: variable {name!r} is missing from the written group"
+                )
         files = _manifest_of(group)
         man = {"format": 1, "node": node, "key": key, "files": files, "sha256": _total(files)}
         (group / MANIFEST).write_text(json.dumps(man, indent=1))
