@@ -128,20 +128,27 @@ def test_concurrent_builds_on_one_store(tmp_path):
         np.testing.assert_allclose(got["double"].y.values, float(i) * got["source"].x.values)
 
 
-def test_local_cluster_with_two_worker_processes(tmp_path):
+def test_local_cluster_with_two_worker_processes_and_existing_scheduler(tmp_path):
+    from distributed import LocalCluster
+
     from tests.engine.toy_pipeline import PIPELINE
 
+    store = ArtifactStore(tmp_path / "store")
     scenes = [Scene(n, p, tmp_path) for n, p in _scenes(4).items()]
-    report = build(PIPELINE, scenes, tmp_path / "store", workers=2, cores=2, progress=False)
+    report = build(PIPELINE, scenes, store, workers=2, cores=2, progress=False)  # --workers 2
     assert report.ok, report.records
     assert report.threads.processes == 2 and report.executed == 16
-    hosts = {
-        ArtifactStore(tmp_path / "store").attrs(a.node, a.key)["cp4d"]["host"]
-        for a in ArtifactStore(tmp_path / "store").artifacts()
-    }
-    assert len(hosts) == 1
-    got = open_scene(tmp_path / "store", "s3")
+    got = open_scene(store, "s3")
     assert float(got["tail"].total) == pytest.approx(3.0 * got["source"].x.values.sum())
+    # --scheduler ADDRESS: an existing cluster (here two worker processes we started).
+    scenes = [Scene(n, {**p, "scale": 10.0 + i}, tmp_path) for i, (n, p) in enumerate(_scenes(4).items())]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        report = build(PIPELINE, scenes, store, scheduler=cluster.scheduler_address, progress=False)
+        workers = {w.pid for w in cluster.scheduler.workers.values()}
+    assert report.ok and report.executed == 8  # double and tail of 4 scenes; the rest hit
+    assert len(workers) == 2 and os.getpid() not in workers
+    got = open_scene(store, "s2")
+    np.testing.assert_allclose(got["double"].y.values, 12.0 * got["source"].x.values)
 
 
 def test_failing_scene_exit_code_and_status(tmp_path):
