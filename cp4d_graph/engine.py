@@ -411,22 +411,21 @@ class Progress:
             )
 
 
-def _execute_local(plan: Plan, threads: int, progress: Progress) -> dict[str, TaskResult]:
+def _execute_local(plan: Plan, threads: int, on_result) -> None:
     import dask
     from dask.callbacks import Callback
 
     graph = {tk: (run_task, spec, *plan.deps[tk]) for tk, spec in plan.tasks.items()}
 
     class _Cb(Callback):
-        def _posttask(self, key, result, dsk, state, id):
-            progress.update(result)
+        def _posttask(self, key, result, dsk, state, id):  # runs in the scheduling thread
+            on_result(key, result)
 
     with _Cb():
-        results = dask.threaded.get(graph, list(graph), num_workers=threads)
-    return dict(zip(graph, results))
+        dask.threaded.get(graph, list(graph), num_workers=threads)
 
 
-def _execute_distributed(plan: Plan, client, progress: Progress) -> dict[str, TaskResult]:
+def _execute_distributed(plan: Plan, client, on_result) -> None:
     import uuid
 
     from distributed import as_completed
@@ -438,12 +437,78 @@ def _execute_distributed(plan: Plan, client, progress: Progress) -> dict[str, Ta
             run_task, spec, *(futures[d] for d in plan.deps[tk]), key=f"{tk}-{tag}", pure=False
         )
     by_future = {f.key: tk for tk, f in futures.items()}
-    results = {}
     for fut in as_completed(list(futures.values())):
-        res = fut.result()
-        results[by_future[fut.key]] = res
-        progress.update(res)
-    return results
+        on_result(by_future[fut.key], fut.result())
+
+
+class _Recorder:
+    """Writes each scene's index as soon as its last task finishes (so ``cp4d status``
+    is live during long builds and a crashed client loses no finished scene)."""
+
+    def __init__(self, plan: Plan, store: ArtifactStore, pipeline: str, progress: Progress):
+        self.plan, self.store, self.pipeline, self.progress = plan, store, pipeline, progress
+        self.results: dict[str, TaskResult] = {}
+        self.records: dict[str, dict[str, Any]] = {}
+        self.events: list[CacheEvent] = []
+        self.corrupt: dict[tuple[str, str], CacheEvent] = {}
+        self.pending: dict[int, set[str]] = {}
+        self.waiting: dict[str, list[int]] = {}
+        for i, sp in enumerate(plan.scenes):
+            self.pending[i] = {st for st in sp.stages.values() if isinstance(st, str)}
+            for tk in self.pending[i]:
+                self.waiting.setdefault(tk, []).append(i)
+
+    def start(self) -> None:
+        for i in [i for i, p in self.pending.items() if not p]:
+            self._finish(i)
+
+    def on_result(self, tkey: str, result: TaskResult) -> None:
+        self.results[tkey] = result
+        self.progress.update(result)
+        for ev in result.events:
+            e = CacheEvent.from_json(ev)
+            self.corrupt[(e.node, e.key)] = e
+        for i in self.waiting.get(tkey, ()):
+            self.pending[i].discard(tkey)
+            if not self.pending[i]:
+                self._finish(i)
+
+    def _finish(self, i: int) -> None:
+        sp = self.plan.scenes[i]
+        sc = sp.scene
+        if isinstance(sc, SceneFailure):
+            self.records[sc.name] = update_index(
+                self.store,
+                sc.name,
+                {},
+                source=str(sc.source),
+                pipeline=self.pipeline,
+                error=error_record(sc.error, "<load scene>"),
+            )
+            return
+        stages: dict[str, StageRecord] = {}
+        for name, st in sp.stages.items():
+            if isinstance(st, str):
+                res, spec = self.results[st], self.plan.tasks[st]
+                ev = sp.events[name].to_json()
+                st = StageRecord(
+                    name, spec.key, res.status, spec.parts, ev, res.error, res.wall_time_s
+                )
+            elif st.key and (st.node, st.key) in self.corrupt:
+                # A hit whose artifact a downstream task found corrupt and recomputed.
+                e = self.corrupt[(st.node, st.key)]
+                e = CacheEvent(e.kind, sc.name, e.node, e.key, e.reason, e.detail)
+                sp.events[name] = e
+                st.event = e.to_json()
+            stages[name] = st
+        self.events.extend(sp.events.values())
+        self.records[sc.name] = update_index(
+            self.store,
+            sc.name,
+            stages,
+            source=str(sc.source) if sc.source else None,
+            pipeline=self.pipeline,
+        )
 
 
 @dataclass
@@ -499,7 +564,8 @@ def build(
         pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads
     )
     prog = Progress(the_plan, progress)
-    results: dict[str, TaskResult] = {}
+    rec = _Recorder(the_plan, store, pipeline.name, prog)
+    rec.start()
     if the_plan.tasks:
         if scheduler or (workers and workers >= 1):
             from distributed import Client, LocalCluster
@@ -517,50 +583,18 @@ def build(
             if progress:
                 print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
             try:
-                results = _execute_distributed(the_plan, client, prog)
+                _execute_distributed(the_plan, client, rec.on_result)
             finally:
                 client.close()
                 if cluster is not None:
                     cluster.close()
         else:
-            results = _execute_local(the_plan, tplan.threads, prog)
-    records: dict[str, dict[str, Any]] = {}
-    events: list[CacheEvent] = []
-    executed = sum(r.executed for r in results.values())
-    for sp in the_plan.scenes:
-        sc = sp.scene
-        if isinstance(sc, SceneFailure):
-            records[sc.name] = update_index(
-                store,
-                sc.name,
-                {},
-                source=str(sc.source),
-                pipeline=pipeline.name,
-                error=error_record(sc.error, "<load scene>"),
-            )
-            continue
-        stages: dict[str, StageRecord] = {}
-        for name, st in sp.stages.items():
-            if isinstance(st, str):
-                res = results[st]
-                spec = the_plan.tasks[st]
-                ev = sp.events[name]
-                for extra in res.events:
-                    if extra["scene"] == sc.name:
-                        events.append(CacheEvent.from_json(extra))
-                st = StageRecord(
-                    name, spec.key, res.status, spec.parts, ev.to_json(), res.error, res.wall_time_s
-                )
-            stages[name] = st
-        events.extend(sp.events.values())
-        records[sc.name] = update_index(
-            store,
-            sc.name,
-            stages,
-            source=str(sc.source) if sc.source else None,
-            pipeline=pipeline.name,
-        )
-    return BuildReport(records, events, executed, tplan, time.perf_counter() - t0)
+            _execute_local(the_plan, tplan.threads, rec.on_result)
+    executed = sum(r.executed for r in rec.results.values())
+    # Report scenes in input order.
+    order = [sp.scene.name for sp in the_plan.scenes]
+    records = {name: rec.records[name] for name in order}
+    return BuildReport(records, rec.events, executed, tplan, time.perf_counter() - t0)
 
 
 def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Scene | SceneFailure]:

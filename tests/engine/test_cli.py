@@ -141,8 +141,12 @@ def test_local_cluster_with_two_worker_processes_and_existing_scheduler(tmp_path
     got = open_scene(store, "s3")
     assert float(got["tail"].total) == pytest.approx(3.0 * got["source"].x.values.sum())
     # --scheduler ADDRESS: an existing cluster (here two worker processes we started).
-    scenes = [Scene(n, {**p, "scale": 10.0 + i}, tmp_path) for i, (n, p) in enumerate(_scenes(4).items())]
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+    scenes = [
+        Scene(n, {**p, "scale": 10.0 + i}, tmp_path) for i, (n, p) in enumerate(_scenes(4).items())
+    ]
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+    ) as cluster:
         report = build(PIPELINE, scenes, store, scheduler=cluster.scheduler_address, progress=False)
         workers = {w.pid for w in cluster.scheduler.workers.values()}
     assert report.ok and report.executed == 8  # double and tail of 4 scenes; the rest hit

@@ -10,6 +10,8 @@ import pytest
 
 from cp4d_graph import ArtifactStore, CorruptArtifactError, Pipeline, Scene, build, open_scene, plan
 from cp4d_graph.events import EventKind, MissReason
+from cp4d_graph.index import read_index
+from cp4d_graph.pipeline import load_dataset
 from cp4d_graph.threads import plan_threads
 from solvers.errors import ConfigError
 from tests.engine.toy_pipeline import PIPELINE, double, slow, source, tail
@@ -165,6 +167,7 @@ def test_corrupt_input_of_a_miss_is_recomputed_inline(tmp_path, counts):
     assert report.ok and counts == {"source": 1, "double": 1, "tail": 1}
     kinds = [(e.node, e.kind) for e in report.events]
     assert ("source", EventKind.CORRUPT_RECOMPUTE) in kinds
+    assert read_index(store, "a")["stages"]["source"]["event"]["kind"] == "corrupt-recompute"
     arts = open_scene(store, "a")
     np.testing.assert_array_equal(arts["double"].y.values, 7.0 * arts["source"].x.values)
 
@@ -239,3 +242,24 @@ def test_thread_budget_never_exceeds_cores():
                 except ConfigError:
                     continue
                 assert p.processes * p.threads * p.numba_threads <= cores
+
+
+def test_dataset_file_scene_that_fails_to_load_is_recorded(tmp_path):
+    (tmp_path / "ok.yaml").write_text("size: {n: 5}\n")
+    (tmp_path / "broken.yaml").write_text("size: {n: [\n")
+    (tmp_path / "d.yaml").write_text(
+        "defaults: {scale: 4.0}\nscenes: [ok.yaml, broken.yaml, missing.yaml,"
+        " {file: ok.yaml, overrides: {name: ok2, scale: 1.0}}]\n"
+    )
+    scenes, _ = load_dataset(tmp_path / "d.yaml", PIPELINE)
+    report = build(PIPELINE, scenes, tmp_path / "store", progress=False)
+    assert sorted(report.failed) == ["broken", "missing"]
+    assert "not valid yaml" in report.records["broken"]["error"]["message"].lower()
+    assert "missing.yaml: cannot read" in report.records["missing"]["error"]["message"]
+    arts = open_scene(tmp_path / "store", "ok")
+    np.testing.assert_allclose(arts["double"].y.values, 4.0 * arts["source"].x.values)
+    arts = open_scene(tmp_path / "store", "ok2")
+    np.testing.assert_allclose(arts["double"].y.values, 1.0 * arts["source"].x.values)
+    (tmp_path / "dup.yaml").write_text("scenes: [ok.yaml, ok.yaml]\n")
+    with pytest.raises(ConfigError, match="scene name 'ok' is used by both"):
+        load_dataset(tmp_path / "dup.yaml", PIPELINE)
