@@ -283,6 +283,8 @@ def _cmd_gc(args) -> int:
                 reason = path.parent / f"{path.name}.reason.txt"
                 reason.unlink(missing_ok=True)
         print(f"{'would remove' if args.dry_run else 'removed'} {kind} {label}")
+    if not args.dry_run:
+        store.prune_locks()
     print(
         f"{len(doomed)} item(s) {'to remove' if args.dry_run else 'removed'}; {len(refs)} referenced artifact(s) kept ({time.strftime('%H:%M:%S')})"
     )

@@ -273,6 +273,12 @@ def plan(
 ) -> Plan:
     """Resolve keys for the culled (scene x node) set; hits get no task."""
     names = {s.name for s in scenes}
+    for name in names:
+        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+            raise ConfigError(
+                f"scene name {name!r}: must be a non-empty string without '/' that does not "
+                "start with '.' (it names the scene's index file)"
+            )
     if only:
         unknown = sorted(set(only) - names)
         if unknown:

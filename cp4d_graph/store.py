@@ -182,6 +182,20 @@ class ArtifactStore:
             finally:
                 fcntl.flock(f, fcntl.LOCK_UN)
 
+    def prune_locks(self) -> int:
+        """Delete lock files nobody holds (one is created per key computed)."""
+        n = 0
+        d = self.root / "_locks"
+        for p in d.glob("*.lock") if d.is_dir() else ():
+            with open(p, "a") as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    continue
+                p.unlink(missing_ok=True)
+                n += 1
+        return n
+
     # -- queries ----------------------------------------------------------------
     def has(self, node: str, key: str) -> bool:
         """Is there a committed artifact? (one stat; reads no data)"""

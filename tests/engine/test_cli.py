@@ -207,7 +207,9 @@ def test_gc_dry_run_lists_exactly_the_unreferenced_and_gc_removes_only_those(tmp
     }
     assert listed == orphans
     assert {f"{a.node}/{a.key}" for a in store.artifacts()} == before  # nothing removed
+    assert list((store.root / "_locks").glob("*.lock"))
     cp4d("gc", "--store", str(store.root), check=True)
     assert {f"{a.node}/{a.key}" for a in store.artifacts()} == before - orphans
+    assert not list((store.root / "_locks").glob("*.lock"))  # idle lock files pruned
     again = cp4d("build", str(ds), "--pipeline", TOY, "--store", str(store.root), "-q", check=True)
     assert "executed 0 node(s)" in again.stdout

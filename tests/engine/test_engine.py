@@ -263,3 +263,53 @@ def test_dataset_file_scene_that_fails_to_load_is_recorded(tmp_path):
     (tmp_path / "dup.yaml").write_text("scenes: [ok.yaml, ok.yaml]\n")
     with pytest.raises(ConfigError, match="scene name 'ok' is used by both"):
         load_dataset(tmp_path / "dup.yaml", PIPELINE)
+
+
+def test_numba_thread_budget_is_applied_inside_tasks(tmp_path):
+    from tests.engine.toy_pipeline import THREADS_PIPELINE
+
+    for n in (1, 2):
+        sc = [Scene(f"t{n}", {}, tmp_path)]
+        report = build(
+            THREADS_PIPELINE, sc, tmp_path / f"s{n}", cores=2, numba_threads=n, progress=False
+        )
+        assert report.threads.threads * n <= 2
+        ds = open_scene(tmp_path / f"s{n}", f"t{n}")["threads"]
+        assert int(ds.numba_threads) == n and int(ds.ctx) == n
+
+
+def test_file_parameters_are_resolved_and_hashed_by_content(tmp_path, counts):
+    from tests.engine.toy_pipeline import FILE_PIPELINE
+
+    (tmp_path / "data").mkdir()
+    table = tmp_path / "data" / "t.txt"
+    table.write_text("1 2 3\n")
+    store = ArtifactStore(tmp_path / "store")
+    sc = [Scene("f", {"table": "data/t.txt"}, tmp_path)]
+    first = build(FILE_PIPELINE, sc, store, progress=False)
+    assert float(open_scene(store, "f")["checksum"]["sum"]) == 6.0
+    assert build(FILE_PIPELINE, sc, store, progress=False).executed == 0
+    table.write_text("1 2 3 4\n")  # same path, new bytes: a miss that names the param
+    second = build(FILE_PIPELINE, sc, store, progress=False)
+    assert second.executed == 1 and float(open_scene(store, "f")["checksum"]["sum"]) == 10.0
+    ev = second.events[0]
+    assert ev.reason == MissReason.PARAMS_CHANGED and ev.detail.startswith("table:")
+    assert (
+        first.records["f"]["stages"]["checksum"]["key"]
+        != second.records["f"]["stages"]["checksum"]["key"]
+    )
+    missing = build(
+        FILE_PIPELINE, [Scene("g", {"table": "nope.txt"}, tmp_path)], store, progress=False
+    )
+    err = missing.records["g"]["stages"]["checksum"]["error"]
+    assert err["type"] == "ConfigError" and "relative to the scene file" in err["message"]
+
+
+def test_bad_scene_names_are_refused(tmp_path):
+    with pytest.raises(ConfigError, match="scene name"):
+        build(
+            PIPELINE,
+            [Scene("../evil", {"size": {"n": 3}}, tmp_path)],
+            tmp_path / "store",
+            progress=False,
+        )

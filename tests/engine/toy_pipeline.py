@@ -54,3 +54,26 @@ def slow(ctx: NodeContext, source: xr.Dataset, *, delay: float) -> xr.Dataset:
 
 
 PIPELINE = Pipeline("toy", [source, double, tail, slow])
+
+
+@node("threads", version="1")
+def threads(ctx: NodeContext) -> xr.Dataset:
+    """Reports the Numba thread count the engine applied to this task."""
+    import numba
+
+    return xr.Dataset(
+        {"numba_threads": ((), numba.get_num_threads()), "ctx": ((), ctx.numba_threads)}
+    )
+
+
+THREADS_PIPELINE = Pipeline("toy-threads", [threads])
+
+
+@node("checksum", version="1", params={"table": param("table", file=True)})
+def checksum(ctx: NodeContext, *, table) -> xr.Dataset:
+    """Reads a file referenced by the scene (relative to the scene file)."""
+    values = np.loadtxt(table, ndmin=1)
+    return xr.Dataset({"sum": ((), float(values.sum()))})
+
+
+FILE_PIPELINE = Pipeline("toy-file", [checksum])
