@@ -42,13 +42,18 @@ def composite_tiles(
     height: int,
     tile: int,
 ):
-    """Front-to-back alpha compositing of every tile. ``background`` is (H, W, 3)."""
+    """Front-to-back alpha compositing of every tile. ``background`` is (H, W, 3).
+
+    Also returns ``n_used`` (n_tiles,): how many of each tile's Gaussians were processed before
+    every pixel of the tile terminated (the differentiable rasterizer only revisits those).
+    """
     ntx = (width + tile - 1) // tile
     nty = (height + tile - 1) // tile
     rgb = np.empty((height, width, 3))
     alpha = np.empty((height, width))
     dep = np.empty((height, width))
     npx = tile * tile
+    n_used = np.zeros(ntx * nty, dtype=np.int64)
     for t in prange(ntx * nty):
         ty0 = (t // ntx) * tile
         tx0 = (t % ntx) * tile
@@ -60,8 +65,10 @@ def composite_tiles(
         live = np.ones(npx, dtype=np.bool_)
         C = np.zeros((npx, 3))
         D = np.zeros(npx)
+        stop = offsets[t + 1]
         for k in range(offsets[t], offsets[t + 1]):
             if n_live == 0:
+                stop = k
                 break
             g = ids[k]
             mu, mv = mean2d[g, 0], mean2d[g, 1]
@@ -100,6 +107,7 @@ def composite_tiles(
                     C[p, 2] += cb * w
                     D[p] += z * w
                     T[p] = test_T
+        n_used[t] = stop - offsets[t]
         for py in range(ty0, ty1 + 1):
             for px in range(tx0, tx1 + 1):
                 p = (py - ty0) * tw + (px - tx0)
@@ -109,7 +117,7 @@ def composite_tiles(
                 acc = 1.0 - Tp
                 alpha[py, px] = acc
                 dep[py, px] = D[p] / acc if acc > 1e-12 else 0.0
-    return rgb, alpha, dep
+    return rgb, alpha, dep, n_used
 
 
 def rasterize(
@@ -147,7 +155,7 @@ def rasterize(
     )
     order = depth_order(depth, radius)
     offsets, ids = bin_gaussians(mean2d, radius, order, width, height, tile)
-    rgb, alpha, dep = composite_tiles(
+    rgb, alpha, dep, _ = composite_tiles(
         mean2d, conic, depth, radius, opacities, colors, offsets, ids, bg, width, height, tile
     )
     return rgb, alpha, dep, int(order.shape[0])
