@@ -267,6 +267,8 @@ def _as_rotation(R) -> tuple[np.ndarray, np.ndarray]:
 def _replace(ds: xr.Dataset, **arrays) -> xr.Dataset:
     out = ds.copy()
     for var, values in arrays.items():
+        if var in ds and np.array_equal(values, ds[var].values):
+            continue  # unchanged: keep the variable (and its stored PLY encoding)
         dims = REQUIRED.get(var, ds[var].dims if var in ds else None)
         out[var] = (dims, values)
     return out
