@@ -178,9 +178,23 @@ def sample_volume(
         "(interior accuracy is one voxel)",
         stacklevel=2,
     )
-    vox = mesh.voxelized(pitch=spacing).fill()
-    inside = vox.is_filled(cand)
-    return cand[inside]
+    return cand[_voxel_inside(mesh, spacing, cand)]
+
+
+def _voxel_inside(mesh, pitch: float, points: np.ndarray) -> np.ndarray:
+    """Inside test by voxel filling: the surface voxels are closed by one voxel of dilation (so
+    holes up to about two voxels wide are sealed), filled, and eroded back."""
+    import trimesh
+    from scipy import ndimage
+
+    surf = mesh.voxelized(pitch=pitch)
+    shell = np.pad(surf.matrix, 2)
+    closed = ndimage.binary_dilation(shell, iterations=1)
+    filled = ndimage.binary_erosion(ndimage.binary_fill_holes(closed), iterations=1) | shell
+    T = surf.transform.copy()
+    T[:3, 3] -= 2 * pitch * np.diag(T)[:3] / np.abs(np.diag(T)[:3])
+    grid = trimesh.voxel.VoxelGrid(filled, transform=T)
+    return grid.is_filled(points)
 
 
 def primitive_mesh(kind: str, size, *, sections: int = 48):
