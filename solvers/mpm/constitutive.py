@@ -1,0 +1,357 @@
+"""Constitutive models and return mappings, as Numba functions with one shared signature.
+
+Every elastic model is ``kirchhoff(F, U, sig, V, mu, lam) -> tau`` (the Kirchhoff stress
+tau = P F^T, a 3x3 array) and ``energy(F, U, sig, V, mu, lam) -> psi`` (energy density per
+reference volume), so models are swappable by id. Every return mapping takes the trial
+elastic F (already decomposed) and the plastic state and returns the projected F_E and the
+new plastic state. The SVD is computed once per particle and shared by all of them.
+
+Ids (columns of the material table built in ``materials.py``):
+  elastic:    FIXED_COROTATED=0, NEO_HOOKEAN=1, STVK_HENCKY=2, J_FLUID=3
+  plasticity: NONE=0, VON_MISES=1, DRUCKER_PRAGER=2, SNOW=3
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+FIXED_COROTATED = 0
+NEO_HOOKEAN = 1
+STVK_HENCKY = 2
+J_FLUID = 3
+
+PLASTIC_NONE = 0
+VON_MISES = 1
+DRUCKER_PRAGER = 2
+SNOW = 3
+
+# Material table columns (float64 array (n_materials, N_COLUMNS)).
+COL_ELASTIC = 0
+COL_PLASTIC = 1
+COL_MU = 2
+COL_LAM = 3
+COL_RHO = 4
+COL_YIELD = 5
+COL_HARDENING = 6
+COL_DP_ALPHA = 7
+COL_COHESION_STRAIN = 8
+COL_THETA_C = 9
+COL_THETA_S = 10
+COL_XI = 11
+COL_BULK = 12
+N_COLUMNS = 13
+
+# Singular values are kept above this in logarithms (Hencky, Drucker-Prager, Neo-Hookean's
+# log J): an inverted or crushed particle then gets a large restoring stress, not a NaN.
+SIG_FLOOR = 1e-6
+# The snow hardening factor exp(xi (1 - J_p)) is clamped to exp(+-HARDEN_EXP_MAX); the
+# per-frame wave bound sees the clamped stiffness, so a crushed snow particle asks for
+# more substeps (and trips the budget check) instead of exploding.
+HARDEN_EXP_MAX = 10.0
+
+
+@njit(cache=True, nogil=True)
+def _sym_eig3(A, Q, w):
+    """Eigen-decomposition of a symmetric 3x3 A by cyclic Jacobi (A is overwritten).
+
+    Deterministic (fixed sweep order, stops when the off-diagonal vanishes in float64).
+    Q receives the eigenvectors in columns, w the eigenvalues.
+    """
+    for i in range(3):
+        for j in range(3):
+            Q[i, j] = 1.0 if i == j else 0.0
+    for _sweep in range(12):
+        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+        scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+        if off <= 1e-30 * scale or off == 0.0:
+            break
+        for pq in range(3):
+            if pq == 0:
+                p, q = 0, 1
+            elif pq == 1:
+                p, q = 0, 2
+            else:
+                p, q = 1, 2
+            apq = A[p, q]
+            if apq == 0.0:
+                continue
+            theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+            t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+            if theta < 0.0:
+                t = -t
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            for k in range(3):
+                akp = A[k, p]
+                akq = A[k, q]
+                A[k, p] = c * akp - s * akq
+                A[k, q] = s * akp + c * akq
+            for k in range(3):
+                apk = A[p, k]
+                aqk = A[q, k]
+                A[p, k] = c * apk - s * aqk
+                A[q, k] = s * apk + c * aqk
+            for k in range(3):
+                qkp = Q[k, p]
+                qkq = Q[k, q]
+                Q[k, p] = c * qkp - s * qkq
+                Q[k, q] = s * qkp + c * qkq
+    for i in range(3):
+        w[i] = A[i, i]
+
+
+@njit(cache=True, nogil=True)
+def svd3(F, U, sig, V):
+    """Rotation-variant SVD F = U diag(sig) V^T with det U = det V = +1.
+
+    sig is sorted descending; sig[2] carries the sign of det F (an inverted element has
+    sig[2] < 0), as MPM return mappings expect.
+    """
+    A = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += F[k, i] * F[k, j]
+            A[i, j] = s
+    w = np.empty(3)
+    Q = np.empty((3, 3))
+    _sym_eig3(A, Q, w)
+    # sort eigenpairs descending
+    order = np.empty(3, dtype=np.int64)
+    order[0], order[1], order[2] = 0, 1, 2
+    for a in range(3):
+        for b in range(a + 1, 3):
+            if w[order[b]] > w[order[a]]:
+                order[a], order[b] = order[b], order[a]
+    for j in range(3):
+        for i in range(3):
+            V[i, j] = Q[i, order[j]]
+    # det V = +1
+    detV = (
+        V[0, 0] * (V[1, 1] * V[2, 2] - V[1, 2] * V[2, 1])
+        - V[0, 1] * (V[1, 0] * V[2, 2] - V[1, 2] * V[2, 0])
+        + V[0, 2] * (V[1, 0] * V[2, 1] - V[1, 1] * V[2, 0])
+    )
+    if detV < 0.0:
+        for i in range(3):
+            V[i, 2] = -V[i, 2]
+    # u_j = F v_j / |F v_j| for j = 0, 1 (Gram-Schmidt), u_2 = u_0 x u_1
+    fv = np.empty((3, 3))
+    for j in range(3):
+        for i in range(3):
+            fv[i, j] = F[i, 0] * V[0, j] + F[i, 1] * V[1, j] + F[i, 2] * V[2, j]
+    n0 = math.sqrt(fv[0, 0] ** 2 + fv[1, 0] ** 2 + fv[2, 0] ** 2)
+    if n0 > 1e-300:
+        for i in range(3):
+            U[i, 0] = fv[i, 0] / n0
+    else:
+        U[0, 0], U[1, 0], U[2, 0] = 1.0, 0.0, 0.0
+    d = U[0, 0] * fv[0, 1] + U[1, 0] * fv[1, 1] + U[2, 0] * fv[2, 1]
+    u1x = fv[0, 1] - d * U[0, 0]
+    u1y = fv[1, 1] - d * U[1, 0]
+    u1z = fv[2, 1] - d * U[2, 0]
+    n1 = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    if n1 <= 1e-12 * max(n0, 1e-300):
+        # rank <= 1: any unit vector orthogonal to u0
+        ax, ay, az = U[0, 0], U[1, 0], U[2, 0]
+        if abs(ax) < 0.9:
+            u1x, u1y, u1z = 0.0 - ax * ax, -ay * ax, -az * ax
+            u1x += 1.0
+        else:
+            u1x, u1y, u1z = -ax * ay, 1.0 - ay * ay, -az * ay
+        n1 = math.sqrt(u1x * u1x + u1y * u1y + u1z * u1z)
+    U[0, 1], U[1, 1], U[2, 1] = u1x / n1, u1y / n1, u1z / n1
+    U[0, 2] = U[1, 0] * U[2, 1] - U[2, 0] * U[1, 1]
+    U[1, 2] = U[2, 0] * U[0, 1] - U[0, 0] * U[2, 1]
+    U[2, 2] = U[0, 0] * U[1, 1] - U[1, 0] * U[0, 1]
+    sig[0] = n0
+    sig[1] = U[0, 1] * fv[0, 1] + U[1, 1] * fv[1, 1] + U[2, 1] * fv[2, 1]
+    sig[2] = U[0, 2] * fv[0, 2] + U[1, 2] * fv[1, 2] + U[2, 2] * fv[2, 2]
+
+
+@njit(cache=True, nogil=True)
+def _usvt(U, s0, s1, s2, V, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = U[i, 0] * s0 * V[j, 0] + U[i, 1] * s1 * V[j, 1] + U[i, 2] * s2 * V[j, 2]
+
+
+@njit(cache=True, nogil=True)
+def _det3(F) -> float:
+    return (
+        F[0, 0] * (F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1])
+        - F[0, 1] * (F[1, 0] * F[2, 2] - F[1, 2] * F[2, 0])
+        + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0])
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Elastic models: kirchhoff(F, U, sig, V, mu, lam, tau) writes tau; energy(...) -> psi.
+# ----------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff_fixed_corotated(F, U, sig, V, mu, lam, tau):
+    """tau = 2 mu (F - R) F^T + lam (J - 1) J I, R = U V^T (Stomakhin 2012)."""
+    J = sig[0] * sig[1] * sig[2]
+    # (F - R) F^T = U (S - I) S U^T
+    a0 = 2.0 * mu * (sig[0] - 1.0) * sig[0]
+    a1 = 2.0 * mu * (sig[1] - 1.0) * sig[1]
+    a2 = 2.0 * mu * (sig[2] - 1.0) * sig[2]
+    _usvt(U, a0, a1, a2, U, tau)
+    p = lam * (J - 1.0) * J
+    for i in range(3):
+        tau[i, i] += p
+
+
+@njit(cache=True, nogil=True)
+def energy_fixed_corotated(F, U, sig, V, mu, lam) -> float:
+    J = sig[0] * sig[1] * sig[2]
+    return (
+        mu * ((sig[0] - 1.0) ** 2 + (sig[1] - 1.0) ** 2 + (sig[2] - 1.0) ** 2)
+        + 0.5 * lam * (J - 1.0) ** 2
+    )
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff_neo_hookean(F, U, sig, V, mu, lam, tau):
+    """tau = mu (F F^T - I) + lam log(J) I (compressible Neo-Hookean)."""
+    J = max(sig[0] * sig[1] * sig[2], SIG_FLOOR)
+    a0 = mu * (sig[0] * sig[0] - 1.0)
+    a1 = mu * (sig[1] * sig[1] - 1.0)
+    a2 = mu * (sig[2] * sig[2] - 1.0)
+    _usvt(U, a0, a1, a2, U, tau)
+    p = lam * math.log(J)
+    for i in range(3):
+        tau[i, i] += p
+
+
+@njit(cache=True, nogil=True)
+def energy_neo_hookean(F, U, sig, V, mu, lam) -> float:
+    J = max(sig[0] * sig[1] * sig[2], SIG_FLOOR)
+    lj = math.log(J)
+    return (
+        0.5 * mu * (sig[0] ** 2 + sig[1] ** 2 + sig[2] ** 2 - 3.0) - mu * lj + 0.5 * lam * lj * lj
+    )
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff_stvk_hencky(F, U, sig, V, mu, lam, tau):
+    """tau = U (2 mu eps + lam tr(eps) I) U^T with the Hencky strain eps = log(sig)."""
+    e0 = math.log(max(sig[0], SIG_FLOOR))
+    e1 = math.log(max(sig[1], SIG_FLOOR))
+    e2 = math.log(max(sig[2], SIG_FLOOR))
+    tr = e0 + e1 + e2
+    _usvt(U, 2.0 * mu * e0 + lam * tr, 2.0 * mu * e1 + lam * tr, 2.0 * mu * e2 + lam * tr, U, tau)
+
+
+@njit(cache=True, nogil=True)
+def energy_stvk_hencky(F, U, sig, V, mu, lam) -> float:
+    e0 = math.log(max(sig[0], SIG_FLOOR))
+    e1 = math.log(max(sig[1], SIG_FLOOR))
+    e2 = math.log(max(sig[2], SIG_FLOOR))
+    tr = e0 + e1 + e2
+    return mu * (e0 * e0 + e1 * e1 + e2 * e2) + 0.5 * lam * tr * tr
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff(model, F, U, sig, V, mu, lam, tau):
+    """Dispatch on the elastic model id (the shared signature)."""
+    if model == FIXED_COROTATED:
+        kirchhoff_fixed_corotated(F, U, sig, V, mu, lam, tau)
+    elif model == NEO_HOOKEAN:
+        kirchhoff_neo_hookean(F, U, sig, V, mu, lam, tau)
+    else:
+        kirchhoff_stvk_hencky(F, U, sig, V, mu, lam, tau)
+
+
+@njit(cache=True, nogil=True)
+def energy(model, F, U, sig, V, mu, lam) -> float:
+    if model == FIXED_COROTATED:
+        return energy_fixed_corotated(F, U, sig, V, mu, lam)
+    elif model == NEO_HOOKEAN:
+        return energy_neo_hookean(F, U, sig, V, mu, lam)
+    return energy_stvk_hencky(F, U, sig, V, mu, lam)
+
+
+# ----------------------------------------------------------------------------------------
+# Return mappings: project (U, sig, V) of the trial F_E in place; return the new plastic state.
+# ----------------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def return_von_mises(sig, state, mu, yield_stress, hardening) -> float:
+    """von Mises on the Hencky strain; state = accumulated equivalent plastic strain.
+
+    Yield when |tau_dev| = 2 mu |eps_dev| > sqrt(2/3) sigma_y, sigma_y = yield + H * state.
+    """
+    e0 = math.log(max(sig[0], SIG_FLOOR))
+    e1 = math.log(max(sig[1], SIG_FLOOR))
+    e2 = math.log(max(sig[2], SIG_FLOOR))
+    m = (e0 + e1 + e2) / 3.0
+    d0, d1, d2 = e0 - m, e1 - m, e2 - m
+    n = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    sy = yield_stress + hardening * state
+    k = math.sqrt(2.0 / 3.0)
+    dg = n - k * sy / (2.0 * mu)
+    if dg <= 0.0 or n == 0.0:
+        return state
+    # with linear hardening the consistent increment shrinks by 1/(1 + H/(3 mu))
+    dg = dg / (1.0 + hardening / (3.0 * mu))
+    f = dg / n
+    sig[0] = math.exp(e0 - f * d0)
+    sig[1] = math.exp(e1 - f * d1)
+    sig[2] = math.exp(e2 - f * d2)
+    return state + k * dg
+
+
+@njit(cache=True, nogil=True)
+def return_drucker_prager(sig, state, mu, lam, alpha, c_eps) -> float:
+    """Drucker-Prager sand (Klar et al. 2016) on the Hencky strain, cohesion as a cone shift.
+
+    c_eps >= 0 is the volumetric (tensile) strain the cone apex is moved to, so a cohesive
+    material carries tension up to c_eps * (lam + 2 mu / 3). state: accumulated plastic
+    volume change (diagnostic only).
+    """
+    e0 = math.log(max(sig[0], SIG_FLOOR)) - c_eps / 3.0
+    e1 = math.log(max(sig[1], SIG_FLOOR)) - c_eps / 3.0
+    e2 = math.log(max(sig[2], SIG_FLOOR)) - c_eps / 3.0
+    tr = e0 + e1 + e2
+    m = tr / 3.0
+    d0, d1, d2 = e0 - m, e1 - m, e2 - m
+    n = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if tr >= 0.0 or n == 0.0:
+        # tension beyond the apex: project to the tip (stress free, or the cohesion limit)
+        sig[0] = sig[1] = sig[2] = math.exp(c_eps / 3.0)
+        return state + tr
+    dg = n + (3.0 * lam + 2.0 * mu) / (2.0 * mu) * tr * alpha
+    if dg <= 0.0:
+        return state
+    f = dg / n
+    sig[0] = math.exp(e0 - f * d0 + c_eps / 3.0)
+    sig[1] = math.exp(e1 - f * d1 + c_eps / 3.0)
+    sig[2] = math.exp(e2 - f * d2 + c_eps / 3.0)
+    return state
+
+
+@njit(cache=True, nogil=True)
+def return_snow(sig, state, theta_c, theta_s) -> float:
+    """Stomakhin 2013: clamp the singular values of F_E to [1 - theta_c, 1 + theta_s];
+    what is clamped away goes into J_p (state)."""
+    j_before = sig[0] * sig[1] * sig[2]
+    for i in range(3):
+        sig[i] = min(max(sig[i], 1.0 - theta_c), 1.0 + theta_s)
+    j_after = sig[0] * sig[1] * sig[2]
+    return state * j_before / j_after
+
+
+@njit(cache=True, nogil=True)
+def snow_hardening(state, xi) -> float:
+    """exp(xi (1 - J_p)), clamped (see HARDEN_EXP_MAX)."""
+    e = xi * (1.0 - state)
+    e = min(max(e, -HARDEN_EXP_MAX), HARDEN_EXP_MAX)
+    return math.exp(e)

@@ -1,0 +1,525 @@
+"""MLS-MPM substep kernels: P2G, grid update, G2P (quadratic B-splines, APIC).
+
+P2G is made race-free (and bit-identical for any thread count) by slab colouring: the
+grid is cut into slabs SLAB_W = 2 cells thick along one axis, particles are binned into
+slabs by a stable counting sort, and the even slabs scatter in parallel, then the odd
+ones. A particle whose stencil base lies in slab s writes only to cells [s W, s W + W + 1],
+so two slabs of the same colour never touch the same node, and every node receives its
+contributions in one fixed order (even slab's particles in index order, then the odd
+slab's). Slabs of one colour are split among threads by particle count, not by index,
+so a thin object does not leave a thread idle.
+
+Arrays (dtype float32 or float64, chosen by the caller; accumulations are float64 locals):
+  x, v (N, 3); C, F, tau (N, 3, 3) with tau the Kirchhoff stress of F_E; Jp (N,) the
+  plastic state (snow J_p, von Mises equivalent plastic strain, J for the J-fluid model);
+  mat (N,) int32 row of the material table mp (n_mat, N_COLUMNS); vol0, mass (N,);
+  grid (nx, ny, nz, 4): momentum then mass during P2G, velocity after the grid update.
+P2G reads the material table as `mpd`, a copy in the state's dtype, so float32 runs stay
+float32 inside the 27-node loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..colliders import query, respond_velocity
+from . import constitutive as cm
+
+SLAB_W = 2
+# fastmath without nnan/ninf: the finiteness checks must survive optimisation.
+FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+
+def constants(dtype) -> np.ndarray:
+    """Literals in the state's dtype: Numba types a Python float literal as float64, and
+    mixing it into float32 arithmetic costs about 40% of P2G (measured), so the kernels
+    read their constants from this array (offsets 0, 1, 2, then 0.5, 1.5, 0.75, 4)."""
+    return np.array([0.0, 1.0, 2.0, 0.5, 1.5, 0.75, 4.0], dtype=dtype)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def bin_particles(x, axis, origin, inv_dx, n_slabs, n_threads, slab_of, slab_start, order, groups):
+    """Stable counting sort of particles into slabs; groups[c, t] splits colour c's slab
+    list (slabs c, c + 2, ...) into n_threads runs of about equal particle count."""
+    n = x.shape[0]
+    counts = np.zeros(n_slabs, dtype=np.int64)
+    for p in range(n):
+        b = int(math.floor((x[p, axis] - origin) * inv_dx - 0.5))
+        s = b // SLAB_W
+        if s < 0:
+            s = 0
+        elif s >= n_slabs:
+            s = n_slabs - 1
+        slab_of[p] = s
+        counts[s] += 1
+    slab_start[0] = 0
+    for s in range(n_slabs):
+        slab_start[s + 1] = slab_start[s] + counts[s]
+    ptr = slab_start[:-1].copy()
+    for p in range(n):
+        s = slab_of[p]
+        order[ptr[s]] = p
+        ptr[s] += 1
+    for c in range(2):
+        nu = (n_slabs - c + 1) // 2
+        total = 0
+        for u in range(nu):
+            total += counts[c + 2 * u]
+        groups[c, 0] = 0
+        t = 1
+        cum = 0
+        for u in range(nu):
+            cum += counts[c + 2 * u]
+            while t < n_threads and cum * n_threads >= total * t:
+                groups[c, t] = u + 1
+                t += 1
+        while t <= n_threads:
+            groups[c, t] = nu
+            t += 1
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def clear_grid(grid):
+    for i in prange(grid.shape[0]):
+        grid[i] = 0.0
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _weights(X, kc):
+    """Stencil base and quadratic B-spline weights along one axis (X in cells)."""
+    lo = np.floor(X - kc[3])
+    b = int(lo)
+    f = X - lo
+    return b, f, (kc[3] * (kc[4] - f) ** 2, kc[5] - (f - kc[1]) ** 2, kc[3] * (f - kc[3]) ** 2)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, grid, ox, oy, oz, inv_dx, dt, kc):
+    dx = kc[1] / inv_dx
+    h, th, q = kc[3], kc[4], kc[5]
+    X0 = (x[p, 0] - ox) * inv_dx
+    X1 = (x[p, 1] - oy) * inv_dx
+    X2 = (x[p, 2] - oz) * inv_dx
+    # np.floor keeps the dtype (float32 - int64 would promote to float64)
+    l0 = np.floor(X0 - h)
+    l1 = np.floor(X1 - h)
+    l2 = np.floor(X2 - h)
+    b0, b1, b2 = int(l0), int(l1), int(l2)
+    f0 = X0 - l0
+    f1 = X1 - l1
+    f2 = X2 - l2
+    wx = (h * (th - f0) ** 2, q - (f0 - kc[1]) ** 2, h * (f0 - h) ** 2)
+    wy = (h * (th - f1) ** 2, q - (f1 - kc[1]) ** 2, h * (f1 - h) ** 2)
+    wz = (h * (th - f2) ** 2, q - (f2 - kc[1]) ** 2, h * (f2 - h) ** 2)
+    m = mass[p]
+    row = mat[p]
+    k = -dt * vol0[p] * kc[6] * inv_dx * inv_dx
+    if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
+        s = k * mp[row, cm.COL_BULK] * (Jp[p] - kc[1])
+        a00, a01, a02 = s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2]
+        a10, a11, a12 = m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2]
+        a20, a21, a22 = m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2]
+    else:
+        a00 = k * tau[p, 0, 0] + m * C[p, 0, 0]
+        a01 = k * tau[p, 0, 1] + m * C[p, 0, 1]
+        a02 = k * tau[p, 0, 2] + m * C[p, 0, 2]
+        a10 = k * tau[p, 1, 0] + m * C[p, 1, 0]
+        a11 = k * tau[p, 1, 1] + m * C[p, 1, 1]
+        a12 = k * tau[p, 1, 2] + m * C[p, 1, 2]
+        a20 = k * tau[p, 2, 0] + m * C[p, 2, 0]
+        a21 = k * tau[p, 2, 1] + m * C[p, 2, 1]
+        a22 = k * tau[p, 2, 2] + m * C[p, 2, 2]
+    mv0 = m * v[p, 0]
+    mv1 = m * v[p, 1]
+    mv2 = m * v[p, 2]
+    for i in range(3):
+        d0 = (kc[i] - f0) * dx
+        for j in range(3):
+            wij = wx[i] * wy[j]
+            d1 = (kc[j] - f1) * dx
+            # the part of affine @ dpos that does not depend on the k offset
+            q0 = mv0 + a00 * d0 + a01 * d1
+            q1 = mv1 + a10 * d0 + a11 * d1
+            q2 = mv2 + a20 * d0 + a21 * d1
+            for kk in range(3):
+                w = wij * wz[kk]
+                d2 = (kc[kk] - f2) * dx
+                gi, gj, gk = b0 + i, b1 + j, b2 + kk
+                grid[gi, gj, gk, 0] += w * (q0 + a02 * d2)
+                grid[gi, gj, gk, 1] += w * (q1 + a12 * d2)
+                grid[gi, gj, gk, 2] += w * (q2 + a22 * d2)
+                grid[gi, gj, gk, 3] += w * m
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def p2g(
+    x,
+    v,
+    C,
+    tau,
+    Jp,
+    mat,
+    vol0,
+    mass,
+    mp,
+    grid,
+    ox,
+    oy,
+    oz,
+    inv_dx,
+    dt,
+    kc,
+    slab_start,
+    order,
+    groups,
+):
+    """Scatter in two colours (see the module docstring); bit-identical for any thread count."""
+    n_threads = groups.shape[1] - 1
+    for c in range(2):
+        for t in prange(n_threads):
+            for u in range(groups[c, t], groups[c, t + 1]):
+                s = c + 2 * u
+                for q in range(slab_start[s], slab_start[s + 1]):
+                    _p2g_particle(
+                        order[q],
+                        x,
+                        v,
+                        C,
+                        tau,
+                        Jp,
+                        mat,
+                        vol0,
+                        mass,
+                        mp,
+                        grid,
+                        ox,
+                        oy,
+                        oz,
+                        inv_dx,
+                        dt,
+                        kc,
+                    )
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def grid_update_box(grid, dt, gx, gy, gz, bound):
+    """Momentum -> velocity, gravity, and the domain's own boundary layer: on the `bound`
+    outermost node layers an outward normal velocity component is removed (Taichi mpm3d's
+    `bound` condition; it keeps particles inside the grid)."""
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    for i in prange(nx):
+        for j in range(ny):
+            for k in range(nz):
+                m = grid[i, j, k, 3]
+                if m > 0.0:
+                    vx = grid[i, j, k, 0] / m + dt * gx
+                    vy = grid[i, j, k, 1] / m + dt * gy
+                    vz = grid[i, j, k, 2] / m + dt * gz
+                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
+                        vx = 0.0
+                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
+                        vy = 0.0
+                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
+                        vz = 0.0
+                    grid[i, j, k, 0] = vx
+                    grid[i, j, k, 1] = vy
+                    grid[i, j, k, 2] = vz
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt):
+    """F_trial = (I + dt C) F, return mapping, Kirchhoff stress of the new F_E."""
+    row = mat[p]
+    model = int(mp[row, cm.COL_ELASTIC])
+    if model == cm.J_FLUID:
+        Jp[p] *= kc[1] + dt * (C[p, 0, 0] + C[p, 1, 1] + C[p, 2, 2])
+        return
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += ((1.0 if i == k else 0.0) + dt * C[p, i, k]) * F[p, k, j]
+            Ft[i, j] = s
+    cm.svd3(Ft, U, sig, V)
+    plastic = int(mp[row, cm.COL_PLASTIC])
+    mu = mp[row, cm.COL_MU]
+    lam = mp[row, cm.COL_LAM]
+    if plastic == cm.VON_MISES:
+        Jp[p] = cm.return_von_mises(
+            sig, Jp[p], mu, mp[row, cm.COL_YIELD], mp[row, cm.COL_HARDENING]
+        )
+    elif plastic == cm.DRUCKER_PRAGER:
+        Jp[p] = cm.return_drucker_prager(
+            sig, Jp[p], mu, lam, mp[row, cm.COL_DP_ALPHA], mp[row, cm.COL_COHESION_STRAIN]
+        )
+    elif plastic == cm.SNOW:
+        Jp[p] = cm.return_snow(sig, Jp[p], mp[row, cm.COL_THETA_C], mp[row, cm.COL_THETA_S])
+        h = cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+        mu *= h
+        lam *= h
+    if plastic != cm.PLASTIC_NONE:
+        cm._usvt(U, sig[0], sig[1], sig[2], V, Ft)
+    for i in range(3):
+        for j in range(3):
+            F[p, i, j] = Ft[i, j]
+    cm.kirchhoff(model, Ft, U, sig, V, mu, lam, tt)
+    for i in range(3):
+        for j in range(3):
+            tau[p, i, j] = tt[i, j]
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vmax2, chunk_bad):
+    """Gather velocity and C, advect, update F_E / plastic state / stress.
+
+    Per chunk (a fixed split of the particle range, independent of the thread count): the
+    largest speed^2 and the first particle that became non-finite or left the grid (-1 if
+    none). The driver must check chunk_bad before the next P2G.
+    """
+    n = x.shape[0]
+    nch = chunk_vmax2.shape[0]
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    for c in prange(nch):
+        lo = c * n // nch
+        hi = (c + 1) * n // nch
+        Ft = np.empty((3, 3))
+        U = np.empty((3, 3))
+        V = np.empty((3, 3))
+        tt = np.empty((3, 3))
+        sig = np.empty(3)
+        vm = 0.0
+        bad = -1
+        for p in range(lo, hi):
+            b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
+            b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
+            b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
+            v0 = v1 = v2 = kc[0]
+            c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
+            for i in range(3):
+                d0 = kc[i] - f0
+                for j in range(3):
+                    wij = wx[i] * wy[j]
+                    d1 = kc[j] - f1
+                    for kk in range(3):
+                        w = wij * wz[kk]
+                        d2 = kc[kk] - f2
+                        gi, gj, gk = b0 + i, b1 + j, b2 + kk
+                        gv0 = w * grid[gi, gj, gk, 0]
+                        gv1 = w * grid[gi, gj, gk, 1]
+                        gv2 = w * grid[gi, gj, gk, 2]
+                        v0 += gv0
+                        v1 += gv1
+                        v2 += gv2
+                        c00 += gv0 * d0
+                        c01 += gv0 * d1
+                        c02 += gv0 * d2
+                        c10 += gv1 * d0
+                        c11 += gv1 * d1
+                        c12 += gv1 * d2
+                        c20 += gv2 * d0
+                        c21 += gv2 * d1
+                        c22 += gv2 * d2
+            s = kc[6] * inv_dx
+            v[p, 0] = v0
+            v[p, 1] = v1
+            v[p, 2] = v2
+            C[p, 0, 0] = s * c00
+            C[p, 0, 1] = s * c01
+            C[p, 0, 2] = s * c02
+            C[p, 1, 0] = s * c10
+            C[p, 1, 1] = s * c11
+            C[p, 1, 2] = s * c12
+            C[p, 2, 0] = s * c20
+            C[p, 2, 1] = s * c21
+            C[p, 2, 2] = s * c22
+            x[p, 0] += dt * v[p, 0]
+            x[p, 1] += dt * v[p, 1]
+            x[p, 2] += dt * v[p, 2]
+            _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt)
+            sp = v0 * v0 + v1 * v1 + v2 * v2
+            if sp > vm:
+                vm = sp
+            if bad < 0:
+                Y0 = (x[p, 0] - ox) * inv_dx - 0.5
+                Y1 = (x[p, 1] - oy) * inv_dx - 0.5
+                Y2 = (x[p, 2] - oz) * inv_dx - 0.5
+                ok = (
+                    Y0 >= 0.0
+                    and Y1 >= 0.0
+                    and Y2 >= 0.0
+                    and Y0 < nx - 2
+                    and Y1 < ny - 2
+                    and Y2 < nz - 2
+                    and math.isfinite(sp)
+                    and math.isfinite(Jp[p])
+                    and math.isfinite(tau[p, 0, 0] + tau[p, 1, 1] + tau[p, 2, 2] + tau[p, 0, 1])
+                )
+                if not ok:
+                    bad = p
+        chunk_vmax2[c] = vm
+        chunk_bad[c] = bad
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def stress_from_state(F, tau, Jp, mat, mp):
+    """Kirchhoff stress of every particle from its current F_E (used once at start)."""
+    U = np.empty((3, 3))
+    V = np.empty((3, 3))
+    tt = np.empty((3, 3))
+    sig = np.empty(3)
+    Fp = np.empty((3, 3))
+    for p in range(F.shape[0]):
+        row = mat[p]
+        model = int(mp[row, cm.COL_ELASTIC])
+        if model == cm.J_FLUID:
+            continue
+        for i in range(3):
+            for j in range(3):
+                Fp[i, j] = F[p, i, j]
+        cm.svd3(Fp, U, sig, V)
+        mu = mp[row, cm.COL_MU]
+        lam = mp[row, cm.COL_LAM]
+        if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
+            h = cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+            mu *= h
+            lam *= h
+        cm.kirchhoff(model, Fp, U, sig, V, mu, lam, tt)
+        for i in range(3):
+            for j in range(3):
+                tau[p, i, j] = tt[i, j]
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
+    """Serial (fixed summation order): out = [kinetic, gravitational, elastic, px, py, pz,
+    J min, J max]. Gravitational energy is -m g.x (zero at the origin)."""
+    U = np.empty((3, 3))
+    V = np.empty((3, 3))
+    sig = np.empty(3)
+    Fp = np.empty((3, 3))
+    ke = pe = ee = px = py = pz = 0.0
+    jmin = np.inf
+    jmax = -np.inf
+    for p in range(x.shape[0]):
+        m = mass[p]
+        ke += 0.5 * m * (v[p, 0] ** 2 + v[p, 1] ** 2 + v[p, 2] ** 2)
+        pe -= m * (gx * x[p, 0] + gy * x[p, 1] + gz * x[p, 2])
+        px += m * v[p, 0]
+        py += m * v[p, 1]
+        pz += m * v[p, 2]
+        row = mat[p]
+        model = int(mp[row, cm.COL_ELASTIC])
+        if model == cm.J_FLUID:
+            J = Jp[p]
+            ee += vol0[p] * 0.5 * mp[row, cm.COL_BULK] * (J - 1.0) ** 2
+        else:
+            for i in range(3):
+                for j in range(3):
+                    Fp[i, j] = F[p, i, j]
+            cm.svd3(Fp, U, sig, V)
+            J = sig[0] * sig[1] * sig[2]
+            mu = mp[row, cm.COL_MU]
+            lam = mp[row, cm.COL_LAM]
+            if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
+                h = cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+                mu *= h
+                lam *= h
+            ee += vol0[p] * cm.energy(model, Fp, U, sig, V, mu, lam)
+        jmin = min(jmin, J)
+        jmax = max(jmax, J)
+    out[0] = ke
+    out[1] = pe
+    out[2] = ee
+    out[3] = px
+    out[4] = py
+    out[5] = pz
+    out[6] = jmin
+    out[7] = jmax
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def max_wave_speed2(Jp, mat, mp):
+    """max over particles of (lam + 2 mu) h / rho, h the (snow) hardening factor."""
+    best = 0.0
+    for p in range(Jp.shape[0]):
+        row = mat[p]
+        if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
+            c2 = mp[row, cm.COL_BULK] / mp[row, cm.COL_RHO]
+        else:
+            c2 = (mp[row, cm.COL_LAM] + 2.0 * mp[row, cm.COL_MU]) / mp[row, cm.COL_RHO]
+            if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
+                c2 *= cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+        if c2 > best:
+            best = c2
+    return best
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def grid_update_colliders(
+    grid, dt, gx, gy, gz, bound, ox, oy, oz, dx, planes, fields, data, poses, centers, imp
+):
+    """grid_update_box plus the shared colliders (solvers.colliders) at every node with mass
+    whose signed distance is <= 0, answered by ``respond_velocity`` (sticky / slip /
+    separate with Coulomb friction, in the collider's frame).
+
+    imp (nx, n_colliders, 6): per x-slice, the impulse (3) and the angular impulse about
+    centers[c] (3) that the boundary applied TO collider c during this substep (minus the
+    momentum change of the nodes). Summed over the slices in a fixed order by the caller,
+    so it is race-free and deterministic; divide by dt for the force and torque.
+    """
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    for i in prange(nx):
+        for c in range(imp.shape[1]):
+            for q in range(6):
+                imp[i, c, q] = 0.0
+        px = ox + i * dx
+        for j in range(ny):
+            py = oy + j * dx
+            for k in range(nz):
+                m = grid[i, j, k, 3]
+                if m > 0.0:
+                    vx = grid[i, j, k, 0] / m + dt * gx
+                    vy = grid[i, j, k, 1] / m + dt * gy
+                    vz = grid[i, j, k, 2] / m + dt * gz
+                    pz = oz + k * dx
+                    phi, nx_, ny_, nz_, cvx, cvy, cvz, mu, _e, cond, idx = query(
+                        px, py, pz, planes, fields, data, poses
+                    )
+                    if phi <= 0.0 and idx >= 0:
+                        ux, uy, uz = respond_velocity(
+                            vx, vy, vz, nx_, ny_, nz_, cvx, cvy, cvz, mu, cond
+                        )
+                        jx = -m * (ux - vx)
+                        jy = -m * (uy - vy)
+                        jz = -m * (uz - vz)
+                        rx = px - centers[idx, 0]
+                        ry = py - centers[idx, 1]
+                        rz = pz - centers[idx, 2]
+                        imp[i, idx, 0] += jx
+                        imp[i, idx, 1] += jy
+                        imp[i, idx, 2] += jz
+                        imp[i, idx, 3] += ry * jz - rz * jy
+                        imp[i, idx, 4] += rz * jx - rx * jz
+                        imp[i, idx, 5] += rx * jy - ry * jx
+                        vx, vy, vz = ux, uy, uz
+                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
+                        vx = 0.0
+                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
+                        vy = 0.0
+                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
+                        vz = 0.0
+                    grid[i, j, k, 0] = vx
+                    grid[i, j, k, 1] = vy
+                    grid[i, j, k, 2] = vz
+
+
+@njit(cache=True, nogil=True)
+def collider_phi(x, planes, fields, data, poses, phi_out, idx_out):
+    """Signed distance to the nearest collider at each particle (for the start-up check)."""
+    for p in range(x.shape[0]):
+        r = query(x[p, 0], x[p, 1], x[p, 2], planes, fields, data, poses)
+        phi_out[p] = r[0]
+        idx_out[p] = r[10]
