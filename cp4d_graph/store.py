@@ -182,6 +182,20 @@ class ArtifactStore:
             finally:
                 fcntl.flock(f, fcntl.LOCK_UN)
 
+    def prune_locks(self) -> int:
+        """Delete lock files nobody holds (one is created per key computed)."""
+        n = 0
+        d = self.root / "_locks"
+        for p in d.glob("*.lock") if d.is_dir() else ():
+            with open(p, "a") as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    continue
+                p.unlink(missing_ok=True)
+                n += 1
+        return n
+
     # -- queries ----------------------------------------------------------------
     def has(self, node: str, key: str) -> bool:
         """Is there a committed artifact? (one stat; reads no data)"""
@@ -310,7 +324,6 @@ class ArtifactStore:
         Returns ``False`` when another writer published the same key first (its
         artifact is kept; pure nodes make the two identical in data).
         """
-        import xarray as xr
         import zarr
 
         group = staging / "group"
@@ -324,9 +337,16 @@ class ArtifactStore:
         if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
             os.rename(files_dir, group / FILES_DIR)
         zarr.consolidate_metadata(group)
-        back = xr.open_zarr(group, consolidated=True, chunks=None)
-        if set(back.data_vars) != set(ds.data_vars) or dict(back.sizes) != dict(ds.sizes):
-            raise RuntimeError(f"{node}/{key}: read-back differs from what was written")
+        # Verify before publishing: the consolidated metadata (what readers open) must
+        # describe every variable with its shape. Parsing JSON is enough; the bytes
+        # themselves are pinned by the manifest below.
+        meta = json.loads((group / "zarr.json").read_text())
+        arrays = (meta.get("consolidated_metadata") or {}).get("metadata", {})
+        for name, var in ds.variables.items():
+            if name not in arrays or tuple(arrays[name].get("shape", ())) != var.shape:
+                raise RuntimeError(
+                    f"{node}/{key}: variable {name!r} is missing from the written group"
+                )
         files = _manifest_of(group)
         man = {"format": 1, "node": node, "key": key, "files": files, "sha256": _total(files)}
         (group / MANIFEST).write_text(json.dumps(man, indent=1))
