@@ -12,7 +12,7 @@ objects:
   - {name: wall_left, shape: {box: {extents: [0.02, 0.5, 0.24]}}, position: [-0.4, 0.25, 0], color: [0.7, 0.8, 0.85], material: {kind: static, friction: 0.0}}
   - {name: wall_right, shape: {box: {extents: [0.02, 0.5, 0.24]}}, position: [0.4, 0.25, 0], color: [0.7, 0.8, 0.85], material: {kind: static, friction: 0.0}}
   - {name: wall_back, shape: {box: {extents: [0.82, 0.5, 0.02]}}, position: [0, 0.25, -0.11], color: [0.7, 0.8, 0.85], material: {kind: static, friction: 0.0}}
-  - {name: wall_front, shape: {box: {extents: [0.82, 0.1, 0.02]}}, position: [0, 0.05, 0.11], color: [0.7, 0.8, 0.85], material: {kind: static, friction: 0.0}}
+  - {name: wall_front, shape: {box: {extents: [0.82, 0.5, 0.02]}}, position: [0, 0.25, 0.11], color: [0.8, 0.9, 0.95], opacity: 0.15, material: {kind: static, friction: 0.0}}
 cameras:
   reference: {position: [0, 0.7, 1.4], look_at: [0, 0.15, 0], fov_deg: 45, width: 256, height: 192}
   orbit: {frames: 36, elevation_deg: 30, kind: arc, degrees: 80}

@@ -138,7 +138,8 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
             g_parts.append(ds)
             g_obj.append(np.full(ds.sizes["gaussian"], i, dtype=np.int32))
         else:
-            arrays = _particle_splats(shape, spacing[name], g["color"], rng)
+            arrays = list(_particle_splats(shape, spacing[name], g["color"], rng))
+            arrays[3] = arrays[3] * g.get("opacity", 1.0)
             n = len(arrays[0])
             p_parts.append(arrays)
             p_obj.append(np.full(n, i, dtype=np.int32))

@@ -75,8 +75,8 @@ def metrics(
     g = np.asarray(gravity, dtype=float)
     mass = sim["mass"].values
     dyn = np.isfinite(mass)
-    ke = sim["kinetic_energy"].values[:, dyn].sum(axis=1)
-    pe = sim["potential_energy"].values[:, dyn].sum(axis=1)
+    ke = np.nansum(sim["kinetic_energy"].values[:, dyn], axis=1)
+    pe = np.nansum(sim["potential_energy"].values[:, dyn], axis=1)
     el = sim["mpm_elastic_energy"].values if "mpm_elastic_energy" in sim else np.zeros_like(ke)
     el = np.nan_to_num(el)
     E = ke + pe + el
@@ -127,12 +127,14 @@ def metrics(
                 vol[j] = float(np.nanmax(np.abs(Jj.mean(axis=1) - 1.0)))
     # Momentum error in free flight (before any external contact).
     mom = _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g)
-    nan_free = bool(np.isfinite(sim["com"].values[:, dyn]).all())
+    nan_free = _nan_free(sim, dyn)
+    emitting = any(materials[n].get("emitter") for n in objects)
     spacing = (
         np.nanmin(lift["spacing"].values) if np.isfinite(lift["spacing"].values).any() else np.inf
     )
     pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
     meta = _meta(sim)
+    eng = sim.attrs.get("cp4d", {}) if isinstance(sim.attrs.get("cp4d"), dict) else {}
     data = {
         "energy": (("time",), E, {"units": "J", "long_name": "kinetic + potential + elastic"}),
         "energy_drift": ((), drift),
@@ -141,9 +143,21 @@ def metrics(
         "volume_change": (("object",), vol),
         "momentum_error": ((), mom),
         "nan_free": ((), nan_free),
-        "valid": ((), bool(nan_free and gain <= ENERGY_GAIN_MAX and pen <= pen_limit)),
-        "wall_time_s": ((), float(meta.get("wall_time_s", np.nan)), {"units": "s"}),
-        "peak_rss_bytes": ((), float(meta.get("peak_rss_bytes", np.nan)), {"units": "B"}),
+        # An emitter injects energy: the energy test does not apply to such scenes.
+        "valid": (
+            (),
+            bool(nan_free and (emitting or gain <= ENERGY_GAIN_MAX) and pen <= pen_limit),
+        ),
+        "wall_time_s": (
+            (),
+            float(eng.get("wall_time_s", meta.get("wall_time_s", np.nan))),
+            {"units": "s"},
+        ),
+        "peak_rss_bytes": (
+            (),
+            float(eng.get("peak_rss_bytes", meta.get("peak_rss_bytes", np.nan))),
+            {"units": "B", "long_name": "peak resident memory of the process that ran simulate"},
+        ),
     }
     for v in sim.data_vars:
         if v.startswith("substeps_"):
@@ -153,6 +167,24 @@ def metrics(
         {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
     )
     return ds
+
+
+def _nan_free(sim: xr.Dataset, dyn: np.ndarray) -> bool:
+    """No NaN/inf anywhere a value must exist: every dynamic object's COM once it has mass in
+    the scene (a fluid before its emitter starts has none), every live particle."""
+    com = sim["com"].values[:, dyn]
+    if "position" in sim:
+        x = sim["position"].values
+        owner = sim["particle_object"].values
+        live = np.zeros(com.shape[:2], dtype=bool)
+        cols = np.flatnonzero(dyn)
+        for c, j in enumerate(cols):
+            sel = owner == j
+            live[:, c] = np.isfinite(x[:, sel, 0]).any(axis=1) if sel.any() else True
+        if np.isinf(x).any():
+            return False
+        return bool(np.isfinite(com[live]).all())
+    return bool(np.isfinite(com).all())
 
 
 def _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g) -> float:

@@ -36,6 +36,7 @@ class Run:
     particle_object: np.ndarray | None = None  # (N,) index into `objects`
     substeps: np.ndarray | None = None  # (T,)
     lift_index: np.ndarray | None = None  # (N,) row in lift's particle dim, -1 if emitted later
+    potential: np.ndarray | None = None  # (T, k) -sum m g.x over live particles (particle solvers)
     extra: dict[str, np.ndarray] = field(default_factory=dict)  # per-frame diagnostics (T,)
     wall_time: float = 0.0
 
@@ -56,19 +57,26 @@ def _mass_weighted(x: np.ndarray, m: np.ndarray, owner: np.ndarray, k: int) -> n
     return out
 
 
-def particle_run(solver, names, x, v, m, owner, substeps, F=None, extra=None, wall=0.0) -> Run:
+def particle_run(
+    solver, names, x, v, m, owner, substeps, F=None, extra=None, wall=0.0, gravity=None
+) -> Run:
+    """A Run from per-particle frames (NaN rows: particles not yet emitted)."""
     k = len(names)
     com = _mass_weighted(x, m, owner, k)
     vel = _mass_weighted(v, m, owner, k)
     ke = np.zeros((x.shape[0], k))
+    pe = np.zeros((x.shape[0], k))
+    g = np.zeros(3) if gravity is None else np.asarray(gravity, dtype=float)
     for j in range(k):
         sel = owner == j
-        ke[:, j] = 0.5 * np.nansum(
-            m[sel][None, :] * np.einsum("tni,tni->tn", v[:, sel], v[:, sel]), axis=1
-        )
+        mj = m[sel][None, :]
+        ke[:, j] = 0.5 * np.nansum(mj * np.einsum("tni,tni->tn", v[:, sel], v[:, sel]), axis=1)
+        pe[:, j] = -np.nansum(mj * (x[:, sel] @ g), axis=1)
     mass = np.array([m[owner == j].sum() for j in range(k)])
-    return Run(solver, list(names), com, vel, mass, ke, positions=x, F=F, particle_object=owner,
-               substeps=substeps, extra=extra or {}, wall_time=wall)  # fmt: skip
+    run = Run(solver, list(names), com, vel, mass, ke, positions=x, F=F, particle_object=owner,
+              substeps=substeps, extra=extra or {}, wall_time=wall)  # fmt: skip
+    run.potential = pe
+    return run
 
 
 # --- rigid -----------------------------------------------------------------------------
@@ -76,9 +84,8 @@ def particle_run(solver, names, x, v, m, owner, substeps, F=None, extra=None, wa
 
 def rigid_bodies(names, geometry, initial, materials):
     """solvers.rigid Bodies of the scene's rigid objects (analytic mass for primitives)."""
-    from solvers.rigid import Body
-
     from cp4d_graph.scene import shapes as SH
+    from solvers.rigid import Body
 
     bodies = []
     for n in names:
@@ -293,7 +300,9 @@ def run_pbd(solver, owners, names, n_frames: int, fps: int, lift_rows: np.ndarra
         "pbd_density_error_max": np.array([d.density_error_max for d in diags], dtype=float),
         "pbd_particles": np.array([d.n_particles for d in diags], dtype=float),
     }
-    run = particle_run("pbd", names, x, v, m, owner, sub, extra=extra, wall=wall)
+    run = particle_run(
+        "pbd", names, x, v, m, owner, sub, extra=extra, wall=wall, gravity=solver.gravity
+    )
     run.lift_index = np.full(x.shape[1], -1, dtype=np.int64)
     run.lift_index[: len(lift_rows)] = lift_rows
     return run
@@ -308,24 +317,8 @@ _MODELS = {
 }
 
 
-def mpm_api():
-    """The MPM solver's public names (``solvers.mpm``; submodules while its ``__init__`` is bare)."""
-    import types
-
-    import solvers.mpm as M
-
-    if hasattr(M, "MPMSimulator"):
-        return M
-    from solvers.mpm import materials, presets, shapes, simulator
-
-    ns = types.SimpleNamespace()
-    for mod in (materials, presets, shapes, simulator):
-        ns.__dict__.update({k: v for k, v in vars(mod).items() if not k.startswith("_")})
-    return ns
-
-
 def mpm_material(m: dict[str, Any], name: str):
-    M = mpm_api()
+    import solvers.mpm as M
 
     kind = m["kind"]
     if kind == "elastic":
@@ -344,7 +337,7 @@ def mpm_material(m: dict[str, Any], name: str):
 
 def plan_mpm(names, lift, initial, materials, colliders, gravity, n_frames, fps, preset, settings):
     """A planned MPMSimulator over every MPM object (one grid: they interact)."""
-    M = mpm_api()
+    import solvers.mpm as M
 
     obj_index = {n: i for i, n in enumerate(lift["object"].values.tolist())}
     owner_all = lift["particle_object"].values
@@ -419,7 +412,7 @@ def mpm_run_from_store(sim, names, store, wall) -> Run:
     x, v, F = np.stack(store["x"]), np.stack(store["v"]), np.stack(store["F"])
     extra = {k: np.asarray(store[k]) for k in store if k.startswith("mpm_")}
     run = particle_run("mpm", names, x, v, sim.spine_mass, owner, np.asarray(store["substeps"], dtype=np.int64),
-                       F=F, extra=extra, wall=wall)  # fmt: skip
+                       F=F, extra=extra, wall=wall, gravity=sim.gravity)  # fmt: skip
     run.lift_index = sim.lift_index
     return run
 

@@ -186,6 +186,7 @@ def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.
             omega[:, j] = 0.0
     pos_parts, F_parts, owner_parts, lift_parts = [], [], [], []
     any_F = any(r.F is not None for r in results)
+    pe_given = np.full((T, k), np.nan)
     diag: dict[str, np.ndarray] = {}
     substeps = {}
     for r in results:
@@ -193,6 +194,8 @@ def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.
         com[:, cols], vel[:, cols], mass[cols], ke[:, cols] = r.com, r.velocity, r.mass, r.kinetic
         if r.orientation is not None:
             quat[:, cols], omega[:, cols] = r.orientation, r.angular_velocity
+        if r.potential is not None:
+            pe_given[:, cols] = r.potential
         if r.positions is not None:
             pos_parts.append(r.positions.astype(np.float32))
             owner_parts.append(np.asarray(cols)[r.particle_object])
@@ -211,6 +214,7 @@ def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.
     g = np.asarray(gravity, dtype=float)
     with np.errstate(invalid="ignore"):
         pe = np.where(np.isfinite(mass)[None, :], -mass[None, :] * (com @ g), 0.0)
+    pe = np.where(np.isnan(pe_given), pe, pe_given)  # particle solvers: over live particles
     data = {
         "com": (("time", "object", "xyz"), com, {"units": "m", "long_name": "centre of mass"}),
         "velocity": (

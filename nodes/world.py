@@ -35,8 +35,11 @@ def shape_sdf(shape: SH.Shape, spacing: float):
 
 
 def sdf_spacing(shape: SH.Shape, fine: float | None = None) -> float:
-    """Sample spacing of a collider SDF: 1/24 of the shape's smallest extent, or finer."""
-    s = 2.0 * float(np.min(shape.half_extents())) / 24.0
+    """Sample spacing of a collider SDF: 1/40 of the shape's largest extent (or ``fine``).
+
+    Not the smallest extent: a thin wall would then need millions of samples, and
+    trilinear interpolation of a box's distance is exact along a face normal anyway."""
+    s = 2.0 * float(np.max(shape.half_extents())) / 40.0
     return min(s, fine) if fine else s
 
 

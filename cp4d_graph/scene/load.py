@@ -381,7 +381,7 @@ _DEFAULT_COLORS = {
 }
 _OBJ_KEYS = (
     "name", "shape", "material", "position", "orientation", "velocity", "angular_velocity",
-    "color", "similarity",
+    "color", "opacity", "similarity",
 )  # fmt: skip
 
 
@@ -431,7 +431,8 @@ def _object(c: _Checker, v: Any, path: tuple, base: Path):
         "angular_velocity": c.vector(d, "angular_velocity", path, 3, (0.0, 0.0, 0.0)),
         "color": c.vector(d, "color", path, 3, _DEFAULT_COLORS[kind], lo=0.0, hi=1.0),
     }
-    if name is None or mat is None or q is None or None in vals.values():
+    opacity = c.number(d, "opacity", path, 1.0, gt=0, le=1)
+    if name is None or mat is None or q is None or opacity is None or None in vals.values():
         return None
     if shape is None and not emitter_only:
         return None
@@ -441,6 +442,7 @@ def _object(c: _Checker, v: Any, path: tuple, base: Path):
         c.error(path + ("velocity",), f"object {name!r} is static and cannot move; use kind: rigid")
         return None
     return S.SceneObject(
+        opacity=opacity,
         name=name,
         shape=shape,
         material=mat,

@@ -58,6 +58,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
             "solver": o.solver or "static",
             "kind": o.material.kind,
             "color": list(o.color),
+            "opacity": o.opacity,
         }
         if isinstance(o.material, S.FluidMaterial) and o.material.emitter is not None:
             # The nozzle sets the fluid's particle size when the object starts empty.

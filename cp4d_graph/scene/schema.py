@@ -162,6 +162,7 @@ class SceneObject:
     velocity: Vec3 = (0.0, 0.0, 0.0)
     angular_velocity: Vec3 = (0.0, 0.0, 0.0)
     color: Vec3 = (0.7, 0.7, 0.7)
+    opacity: float = 1.0  # multiplies the object's Gaussians' opacity (glass walls)
     similarity: Similarity = field(default_factory=Similarity)
     line: int | None = None
 
