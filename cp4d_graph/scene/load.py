@@ -17,6 +17,7 @@ from cp4d_graph.scene import presets as P
 from cp4d_graph.scene import schema as S
 from cp4d_graph.scene import shapes as SH
 from cp4d_graph.scene.marks import Marked, YamlSyntaxError, load_marked, load_marked_file
+from solvers.errors import ConfigError
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
 _MISSING = object()
@@ -36,8 +37,10 @@ class SceneIssue:
         )
 
 
-class SceneError(ValueError):
-    """A scene file is invalid; ``issues`` lists every problem found (field and line each)."""
+class SceneError(ConfigError):
+    """A scene file is invalid; ``issues`` lists every problem found (field and line each).
+
+    A ``ConfigError`` (hence a ``ValueError``), so the CLI reports it as a usage error."""
 
     def __init__(self, issues: list[SceneIssue]) -> None:
         self.issues = list(issues)
