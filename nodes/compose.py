@@ -33,9 +33,10 @@ def object_bounds(
         owner = sim["particle_object"].values
         for j in range(k):
             sel = owner == j
-            if sel.any():
-                xs = x[:, sel].reshape(-1, 3)
-                lo[j], hi[j] = np.nanmin(xs, axis=0), np.nanmax(xs, axis=0)
+            xs = x[:, sel].reshape(-1, 3)
+            xs = xs[np.isfinite(xs).all(axis=1)]  # unborn (emitter) particles are NaN
+            if len(xs):
+                lo[j], hi[j] = xs.min(axis=0), xs.max(axis=0)
     gpos = lift["position"].values
     gobj = lift["gaussian_object"].values
     com = sim["com"].values

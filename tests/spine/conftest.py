@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
-
-import pytest
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 EXAMPLE_FILES = sorted(p for p in EXAMPLES.glob("*.yaml") if p.name != "dataset.yaml")
-
-
-@pytest.fixture(autouse=True)
-def _quiet_zarr_strings():
-    # Object names are fixed-width unicode arrays, which zarr 3 marks as not yet specified.
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
-        yield
 
 
 def build_files(paths, store, overrides=None):

@@ -14,6 +14,9 @@ import pytest
 
 from tests.spine.conftest import EXAMPLE_FILES, EXAMPLES, build_files, errors, executed_stages
 
+# Object names are fixed-width unicode arrays, which zarr 3 marks as not yet specified.
+pytestmark = pytest.mark.filterwarnings("ignore:.*does not have a Zarr V3 specification")
+
 # The CI build of every example: the draft preset, with the duration cut to 0.2 s and a
 # 3-frame orbit so that all eleven fit CI's time (benchmarks/scenes.py builds them whole).
 CI = {"preset": "draft", "duration": 0.2, "cameras": {"orbit": {"frames": 3}}}
