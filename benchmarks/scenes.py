@@ -62,23 +62,18 @@ def child(args: list[str]) -> dict:
 
 
 def rerun_seconds(path: Path, store: str, overrides: dict) -> float:
-    """`cp4d run` on a cached store, as a user types it (a fresh process)."""
-    if overrides.get("duration") is not None:
-        # The CLI has no overrides: rerun through the same loader in a fresh process.
-        code = ("import sys, json, warnings; warnings.filterwarnings('ignore'); from pathlib import Path;"
-                "from cp4d_graph import build; from nodes.pipeline import PIPELINE;"
-                "s = PIPELINE.load_scene(Path(sys.argv[1]).resolve(), {}, json.loads(sys.argv[3]));"
-                "r = build(PIPELINE, [s], sys.argv[2], progress=False); sys.exit(r.executed)")  # fmt: skip
-        cmd = [sys.executable, "-c", code, str(path), store, json.dumps(overrides)]
-    else:
-        code = "import sys; from cp4d_graph.cli import main; sys.exit(main())"
-        cmd = [sys.executable, "-c", code, "run", str(path), "--store", store, "--pipeline", "nodes.pipeline:PIPELINE",
-               "--quiet"]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "CP4D_PIPELINE": "nodes.pipeline:PIPELINE"}
+    """A rebuild of the cached scene in a fresh process, as ``cp4d run`` does it (import the
+    pipeline, validate the scene file, resolve every key, find every artifact committed)."""
+    code = ("import sys, json, warnings; warnings.filterwarnings('ignore'); from pathlib import Path;"
+            "from cp4d_graph import build; from nodes.pipeline import PIPELINE;"
+            "s = PIPELINE.load_scene(Path(sys.argv[1]).resolve(), {}, json.loads(sys.argv[3]));"
+            "r = build(PIPELINE, [s], sys.argv[2], progress=False); sys.exit(10 + r.executed if r.executed else 0)")  # fmt: skip
+    cmd = [sys.executable, "-c", code, str(path), store, json.dumps(overrides)]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
     t = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
     dt = time.perf_counter() - t
-    return dt if p.returncode == 0 else float("nan")
+    return dt if p.returncode == 0 else float("nan")  # nan: something was recomputed or failed
 
 
 def main() -> None:

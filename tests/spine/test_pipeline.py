@@ -229,6 +229,7 @@ def test_reference_view_equals_direct_rasterizer_call(tmp_path):
         "    color: [0.9, 0.2, 0.1]\n    material: {kind: rigid, density: 500}\n"
         "cameras:\n  reference: {position: [0.3, 0.9, 2.0], look_at: [0, 0.4, 0], fov_deg: 40, width: 80, height: 64}\n"
         "  orbit: null\n"
+        "outputs: {ply: true}\n"
     )
     r = build_files(
         [scene], tmp_path / "store", {"preset": {"simulate": "draft", "render": "standard"}}
@@ -253,3 +254,33 @@ def test_reference_view_equals_direct_rasterizer_call(tmp_path):
         np.testing.assert_allclose(
             out["reference_alpha"].values[f], direct.alpha, rtol=1e-6, atol=1e-6
         )
+
+
+def test_dataset_file_lists_every_example():
+    from cp4d_graph.pipeline import SceneFailure, load_dataset
+    from nodes.pipeline import PIPELINE
+
+    scenes, name = load_dataset(EXAMPLES / "dataset.yaml", PIPELINE)
+    assert name == "examples"
+    assert not [s for s in scenes if isinstance(s, SceneFailure)]
+    assert sorted(s.name for s in scenes) == sorted(p.stem for p in EXAMPLE_FILES)
+    assert {s.params["preset"]["simulate"] for s in scenes} == {"draft"}
+
+
+def test_cli_show_lists_the_stages_and_videos(examples_store):
+    store, _ = examples_store
+    root = Path(__file__).resolve().parents[2]
+    cmd = [sys.executable, "-c", "import sys; from cp4d_graph.cli import main; sys.exit(main())",
+           "show", "bounce", "--store", str(store)]  # fmt: skip
+    p = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        cwd=root,
+        env={"PYTHONPATH": str(root), "PATH": ""},
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    for stage in ("lift", "simulate", "compose", "render", "metrics"):
+        assert f"== bounce / {stage}: ok" in p.stdout
+    assert "reference.mp4" in p.stdout and "orbit.mp4" in p.stdout
