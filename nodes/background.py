@@ -8,9 +8,12 @@ replaces both (its ``ground_height`` is then only the collider's).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 TEXTURES = ("checker", "wood", "grass", "concrete", "sand", "tiles", "plain")
 
@@ -23,6 +26,8 @@ def splat_dataset(
     color: np.ndarray,
 ) -> xr.Dataset:
     """A splat dataset in the data model of docs/splats.md (float64, named dims)."""
+    import xarray as xr
+
     ds = xr.Dataset(
         {
             "position": (("gaussian", "xyz"), np.asarray(position, dtype=np.float64)),

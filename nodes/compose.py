@@ -12,12 +12,16 @@ to aim cameras and size the ground.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import xarray as xr
 
 from cp4d_graph.contract import node
 from cp4d_graph.scene.geometry import rotation_matrix
 from nodes import background as B
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 VERSION = "1"
 

@@ -15,11 +15,15 @@ covariance, colour): ``render`` moves those with the particles and deforms MPM o
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import xarray as xr
 
 from cp4d_graph.contract import node
 from nodes.shapes import primitive_size, shape_from_params
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 VERSION = "1"
 
@@ -118,6 +122,8 @@ def particle_spacings(objects, geometry, cells_across, ppc, particles_across) ->
 )
 def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -> xr.Dataset:
     """Objects -> local-frame Gaussians and simulation particles."""
+    import xarray as xr
+
     rng = ctx.rng()
     spacing = particle_spacings(objects, geometry, cells_across, ppc, particles_across)
     g_parts, g_obj = [], []

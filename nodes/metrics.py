@@ -20,31 +20,19 @@ colliders), so they are the same whichever solver produced the frames:
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
-from numba import njit
 
 from cp4d_graph.contract import node
 from nodes.world import static_colliders
-from solvers.colliders import query
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 VERSION = "1"
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
-
-
-@njit(cache=True, nogil=True)
-def _deepest(points, planes, fields, data, poses):
-    worst = 0.0
-    for i in range(points.shape[0]):
-        x, y, z = points[i, 0], points[i, 1], points[i, 2]
-        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
-            continue
-        phi = query(x, y, z, planes, fields, data, poses)[0]
-        if -phi > worst:
-            worst = -phi
-    return worst
 
 
 def _meta(ds: xr.Dataset) -> dict:
@@ -71,6 +59,8 @@ def metrics(
     ctx, simulate, lift, *, objects, geometry, initial, materials, ground, gravity
 ) -> xr.Dataset:
     """The validity report (module docstring)."""
+    import xarray as xr
+
     sim = simulate
     g = np.asarray(gravity, dtype=float)
     mass = sim["mass"].values
@@ -88,6 +78,7 @@ def metrics(
     rigid = [j for j, s in enumerate(solver) if s == "rigid"]
     pen = 0.0
     if "position" in sim:
+        from nodes import _kernels
         from nodes.simulate import _with_moving_bodies
 
         base = static_colliders(objects, geometry, initial, materials, ground)
@@ -109,7 +100,7 @@ def metrics(
                 pen = max(
                     pen,
                     float(
-                        _deepest(
+                        _kernels.deepest(
                             x[t].astype(np.float64), arr.planes, arr.fields, arr.data, arr.poses
                         )
                     ),

@@ -12,13 +12,16 @@ mp4 files (and per-frame 3DGS PLY files on request) are side files of the artifa
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from cp4d_graph.contract import Artifact, node
 from cp4d_graph.scene.geometry import rotation_matrix
 from nodes import background as B
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 VERSION = "1"
 
@@ -184,6 +187,8 @@ def _render_view(builder, cams, frames, bgcolor):
 )
 def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, render, time, sky):
     """Reference and orbit videos with depth and alpha (see module docstring)."""
+    import xarray as xr
+
     from cp4d_graph.splats import write_video
 
     builder = FrameBuilder(lift, simulate, compose, objects)

@@ -22,14 +22,17 @@ from __future__ import annotations
 
 import resource
 import time as _time
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from cp4d_graph.contract import Artifact, node
 from nodes import runs
 from nodes.world import place, shape_sdf, static_colliders
 from solvers.errors import InfeasibleSceneError
+
+if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
+    import xarray as xr
 
 VERSION = "1"
 
@@ -171,6 +174,8 @@ def simulate(
 
 def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.Dataset:
     """Merge the solver runs into the simulate artifact (static objects held in place)."""
+    import xarray as xr
+
     k = len(objects)
     T = n_frames
     com = np.zeros((T, k, 3))
