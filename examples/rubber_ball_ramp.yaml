@@ -10,7 +10,7 @@ objects:
     position: [0, 0.18, 0]
     orientation: [0.9848078, 0.0, 0.0, 0.1736482]   # 20 degrees about z, high end at +x
     color: [0.55, 0.4, 0.3]
-    material: {kind: static, friction: 0.6}
+    material: {kind: static, friction: 0.3}
   - name: ball
     shape: {sphere: {radius: 0.08}}
     position: [0.29, 0.42, 0]

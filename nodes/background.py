@@ -98,6 +98,20 @@ def texture_color(name: str, x: np.ndarray, z: np.ndarray, base: Sequence[float]
     raise ValueError(f"unknown ground texture {name!r}; one of {', '.join(TEXTURES)}")
 
 
+def _ground_tile(height, center_xz, size, n, texture, color, hole: float = 0.0):
+    h = size / n
+    t = (np.arange(n) + 0.5) * h - 0.5 * size
+    gx, gz = np.meshgrid(t, t, indexing="ij")
+    keep = (np.abs(gx) >= 0.5 * hole) | (np.abs(gz) >= 0.5 * hole)
+    x, z = gx[keep] + center_xz[0], gz[keep] + center_xz[1]
+    m = x.size
+    thick = 0.003 * h
+    pos = np.stack([x, np.full(m, height - thick), z], axis=1)
+    scale = np.tile([0.6 * h, thick, 0.6 * h], (m, 1))
+    rot = np.tile([1.0, 0.0, 0.0, 0.0], (m, 1))
+    return splat_dataset(pos, scale, rot, np.full(m, 0.99), texture_color(texture, x, z, color))
+
+
 def ground_splats(
     height: float,
     center_xz: Sequence[float],
@@ -105,23 +119,25 @@ def ground_splats(
     n_per_axis: int,
     texture: str,
     color: Sequence[float],
+    detail: float | None = None,
 ) -> xr.Dataset:
     """A square of flat Gaussians (side ``size``, ``n_per_axis``^2 of them) at y = height.
 
     Each Gaussian is a disc of std 0.6 spacing in-plane (neighbours overlap, so the plane
-    is closed) and 1/200 of that thick, lying a half-thickness below the surface so that the
-    rendered ground coincides with the collider plane.
+    is closed) and 1/300 of that thick, lying a half-thickness below the surface so that the
+    rendered ground coincides with the collider plane.  With ``detail`` (a side length
+    smaller than ``size``), a second ``n_per_axis``^2 tile of that side covers the centre,
+    where the objects and the cameras are, and the coarse tile leaves a hole for it.
     """
+    if detail is None or detail >= size:
+        return _ground_tile(height, center_xz, size, n_per_axis, texture, color)
     h = size / n_per_axis
-    t = (np.arange(n_per_axis) + 0.5) * h - 0.5 * size
-    gx, gz = np.meshgrid(t + center_xz[0], t + center_xz[1], indexing="ij")
-    x, z = gx.ravel(), gz.ravel()
-    n = x.size
-    thick = 0.003 * h
-    pos = np.stack([x, np.full(n, height - thick), z], axis=1)
-    scale = np.tile([0.6 * h, thick, 0.6 * h], (n, 1))
-    rot = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-    return splat_dataset(pos, scale, rot, np.full(n, 0.99), texture_color(texture, x, z, color))
+    hole = 2.0 * np.floor(detail / (2.0 * h)) * h  # an even number of coarse cells: edges align
+    if hole <= 0:
+        return _ground_tile(height, center_xz, size, n_per_axis, texture, color)
+    fine = _ground_tile(height, center_xz, hole, n_per_axis, texture, color)
+    coarse = _ground_tile(height, center_xz, size, n_per_axis, texture, color, hole=hole)
+    return concat([fine, coarse])
 
 
 def sky_splats(

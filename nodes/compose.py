@@ -91,7 +91,7 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
         size = look["size"] or max(12.0, 8.0 * 2 * radius)
         parts.append(
             B.ground_splats(look["height"], (center[0], center[2]), size, int(settings["ground_gaussians_per_axis"]),
-                            look["texture"], look["color"])
+                            look["texture"], look["color"], detail=max(2.0, 8.0 * radius))
         )  # fmt: skip
     sky = None if background is None else background.get("sky")
     if sky is not None:

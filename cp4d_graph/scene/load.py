@@ -322,7 +322,6 @@ def _material(c: _Checker, v: Any, path: tuple, name: str):
         )
         out["nu"] = c.number(d, "nu", path, S.MATERIAL_CLASSES[kind].nu, ge=0, lt=0.5, why=_NU_WHY)
         out["density"] = c.number(d, "density", path, **pos)
-        out["friction"] = c.number(d, "friction", path, S.MATERIAL_CLASSES[kind].friction, ge=0)
     if kind == "elastic":
         out["model"] = c.choice(d, "model", path, S.ELASTIC_MODELS, "fixed_corotated")
     if kind == "plastic":

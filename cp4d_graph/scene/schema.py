@@ -45,7 +45,6 @@ class ElasticMaterial:
     density: float
     nu: float = 0.3
     model: str = "fixed_corotated"
-    friction: float = 0.3
     kind: ClassVar[str] = "elastic"
     solver: ClassVar[str | None] = "mpm"
 
@@ -57,7 +56,6 @@ class PlasticMaterial:
     yield_stress: float
     nu: float = 0.3
     hardening: float = 0.0
-    friction: float = 0.3
     kind: ClassVar[str] = "plastic"
     solver: ClassVar[str | None] = "mpm"
 
@@ -69,7 +67,6 @@ class GranularMaterial:
     friction_angle: float = 30.0
     nu: float = 0.3
     cohesion: float = 0.0
-    friction: float = 0.5
     kind: ClassVar[str] = "granular"
     solver: ClassVar[str | None] = "mpm"
 
@@ -82,7 +79,6 @@ class SnowMaterial:
     theta_c: float = 2.5e-2
     theta_s: float = 7.5e-3
     hardening: float = 10.0
-    friction: float = 0.3
     kind: ClassVar[str] = "snow"
     solver: ClassVar[str | None] = "mpm"
 
