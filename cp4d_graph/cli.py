@@ -178,7 +178,7 @@ def _cmd_build(args, dataset: bool) -> int:
         progress=not args.quiet,
     )
     _summary(report)
-    print(f"store: {store.root}")
+    print(f"store: {store.url}")
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
@@ -189,7 +189,7 @@ def _cmd_status(args) -> int:
     store = ArtifactStore(args.store or _store_default())
     names = args.scenes or scenes(store)
     if not names:
-        print(f"no scenes in {store.root}")
+        print(f"no scenes in {store.url}")
         return EXIT_OK
     failed = 0
     for name in names:
@@ -232,7 +232,7 @@ def _cmd_show(args) -> int:
     rec = read_index(store, args.scene)
     if rec is None:
         print(
-            f"cp4d: scene {args.scene!r} is not in {store.root}; built: {scenes(store)}",
+            f"cp4d: scene {args.scene!r} is not in {store.url}; built: {scenes(store)}",
             file=sys.stderr,
         )
         return EXIT_USAGE

@@ -128,7 +128,7 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
             scene_dir=Path(spec.scene_dir),
             key=spec.key,
             seed=seed_of(spec.key),
-            store=str(store.root),
+            store=store.url,
             files_dir=files_dir,
             numba_threads=spec.numba_threads,
         )
@@ -346,7 +346,7 @@ def plan(
                 kwargs,
                 parts_json,
                 {arg: specs[up] for arg, up in node.inputs.items()},
-                str(store.root),
+                store.url,
                 numba_threads,
             )
             specs[node.name] = spec
@@ -623,7 +623,7 @@ def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -
     if rec is None:
         from .index import scenes as _scenes
 
-        raise KeyError(f"scene {scene!r} is not in store {store.root}; built: {_scenes(store)}")
+        raise KeyError(f"scene {scene!r} is not in store {store.url}; built: {_scenes(store)}")
     out = {}
     for stage, st in rec["stages"].items():
         if st["status"] != StageStatus.OK.value:

@@ -7,9 +7,7 @@ an inter-process lock, so two builds of one store never lose a scene's record.
 from __future__ import annotations
 
 import json
-import os
 import time
-import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -53,21 +51,14 @@ class StageRecord:
         }
 
 
-def _path(store: ArtifactStore, scene: str):
-    return store.root / INDEX_DIR / f"{scene}.json"
-
-
 def read_index(store: ArtifactStore, scene: str) -> dict[str, Any] | None:
     """A scene's index as stored, or None if the scene was never built."""
-    try:
-        return json.loads(_path(store, scene).read_text())
-    except FileNotFoundError:
-        return None
+    text = store.read_text(f"{INDEX_DIR}/{scene}.json")
+    return None if text is None else json.loads(text)
 
 
 def scenes(store: ArtifactStore) -> list[str]:
-    d = store.root / INDEX_DIR
-    return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+    return store.list_names(INDEX_DIR, ".json")
 
 
 def scene_status(record: Mapping[str, Any]) -> str:
@@ -88,8 +79,6 @@ def update_index(
     error: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Merge this build's stage records into the scene's index (other stages are kept)."""
-    path = _path(store, scene)
-    path.parent.mkdir(parents=True, exist_ok=True)
     with store.lock(f"index-{scene}"):
         record = read_index(store, scene) or {"scene": scene, "stages": {}}
         record.update(
@@ -102,9 +91,7 @@ def update_index(
             for name, st in stages.items():
                 record["stages"][name] = st.to_json()
         record["status"] = scene_status(record)
-        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-        tmp.write_text(json.dumps(record, indent=1))
-        os.replace(tmp, path)
+        store.write_text(f"{INDEX_DIR}/{scene}.json", json.dumps(record, indent=1))
     return record
 
 

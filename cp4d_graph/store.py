@@ -7,7 +7,7 @@ Layout under the store root::
     <node>/<key>/                     one committed artifact: a Zarr v3 group written by
                                       xarray, consolidated, with files/ (side files) and
                                       cp4d-manifest.json (size + sha256 of every file)
-    <node>/.tmp-<key>-<host>-<pid>-<rand>/   a write in progress (never read)
+    <node>/.tmp-<key>~<host>~<pid>~<rand>/   a write in progress (never read)
     _quarantine/<node>/<key>-<time>/  corrupt artifacts moved aside
     _index/<scene>.json               scene indexes (see index.py)
     _locks/                           advisory lock files
@@ -32,10 +32,8 @@ import uuid
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
-
-from solvers.errors import ConfigError
 
 MANIFEST = "cp4d-manifest.json"
 FILES_DIR = "files"
@@ -123,37 +121,118 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def write_group(
+    group: Path,
+    node: str,
+    key: str,
+    dataset,
+    provenance: dict[str, Any],
+    files_dir: Path | None = None,
+) -> Path:
+    """Write one complete artifact into the local directory ``group``, manifest last.
+
+    xarray writes the arrays (``consolidated=False``), the provenance goes into the
+    group's attrs, side files move in under ``files/``, the metadata is consolidated
+    once, checked, and the manifest (size + sha256 of every file) is written last.
+    """
+    import zarr
+
+    ds = dataset.copy()
+    for var in ds.variables.values():
+        var.encoding = {}
+    _quiet()
+    delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
+    delayed.compute(scheduler="synchronous")
+    zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
+    if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
+        os.rename(files_dir, group / FILES_DIR)
+    zarr.consolidate_metadata(group)
+    # Verify before publishing: the consolidated metadata (what readers open) must
+    # describe every variable with its shape. Parsing JSON is enough; the bytes
+    # themselves are pinned by the manifest below.
+    meta = json.loads((group / "zarr.json").read_text())
+    arrays = (meta.get("consolidated_metadata") or {}).get("metadata", {})
+    for name, var in ds.variables.items():
+        if name not in arrays or tuple(arrays[name].get("shape", ())) != var.shape:
+            raise RuntimeError(f"{node}/{key}: variable {name!r} is missing from the written group")
+    files = _manifest_of(group)
+    man = {"format": 1, "node": node, "key": key, "files": files, "sha256": _total(files)}
+    (group / MANIFEST).write_text(json.dumps(man, indent=1))
+    return group
+
+
+def _check_manifest(node: str, key: str, man: dict, found: dict[str, int], digest) -> None:
+    """Compare a manifest with the files found ({rel: size}); ``digest(rel)`` hashes one."""
+    recorded = man.get("files", {})
+    if _total(recorded) != man.get("sha256"):
+        raise CorruptArtifactError(node, key, "the manifest's own checksum does not match")
+    extra = sorted(set(found) - set(recorded))
+    missing = sorted(set(recorded) - set(found))
+    if extra or missing:
+        raise CorruptArtifactError(node, key, f"files missing {missing}, unexpected {extra}")
+    for rel, (size, sha) in recorded.items():
+        if found[rel] != size:
+            raise CorruptArtifactError(node, key, f"{rel}: size {found[rel]} != {size}")
+        if digest(rel) != sha:
+            raise CorruptArtifactError(node, key, f"{rel}: sha256 mismatch")
+
+
 @dataclass(frozen=True)
 class ArtifactRef:
     """A committed artifact's address."""
 
     node: str
     key: str
-    path: Path
+    path: Path | PurePosixPath
 
 
 class ArtifactStore:
-    """A local-directory Zarr v3 store of content-addressed artifacts.
+    """A Zarr v3 store of content-addressed artifacts.
 
-    ``root`` is a path or a ``file://`` URL. Other fsspec URLs are part of the design
-    (the layout and the manifest-last commit are storage-agnostic) but are refused for
-    now: their publish step needs a commit marker instead of ``rename``.
+    ``root`` is a path or a ``file://`` URL (a local or shared-filesystem directory:
+    publishing is an atomic ``rename``), or any other fsspec URL (``s3://``, ``gs://``,
+    ``memory://``...), which gives a :class:`FsspecArtifactStore`: there the manifest,
+    uploaded last, is the commit marker.
     """
+
+    def __new__(cls, root: str | os.PathLike[str]):
+        text = os.fspath(root)
+        if cls is ArtifactStore and "://" in text and not text.startswith("file://"):
+            return super().__new__(FsspecArtifactStore)
+        return super().__new__(cls)
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         text = os.fspath(root)
-        if "://" in text:
-            scheme, _, rest = text.partition("://")
-            if scheme != "file":
-                raise ConfigError(
-                    f"store {text!r}: the {scheme}:// backend is not implemented yet; use a "
-                    "local or shared-filesystem path (NFS/Lustre work) or file://"
-                )
-            text = rest
+        if text.startswith("file://"):
+            text = text[len("file://") :]
         self.root = Path(text).absolute()
 
     def __repr__(self) -> str:
-        return f"ArtifactStore({str(self.root)!r})"
+        return f"{type(self).__name__}({self.url!r})"
+
+    @property
+    def url(self) -> str:
+        """What to pass to ``ArtifactStore(...)`` elsewhere (e.g. on a worker)."""
+        return str(self.root)
+
+    # -- small files (indexes) --------------------------------------------------
+    def read_text(self, rel: str) -> str | None:
+        try:
+            return (self.root / rel).read_text()
+        except FileNotFoundError:
+            return None
+
+    def write_text(self, rel: str, text: str) -> None:
+        """Replace ``rel`` atomically (temporary file + rename)."""
+        path = self.root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+
+    def list_names(self, rel_dir: str, suffix: str) -> list[str]:
+        d = self.root / rel_dir
+        return sorted(p.name[: -len(suffix)] for p in d.glob(f"*{suffix}")) if d.is_dir() else []
 
     # -- layout -----------------------------------------------------------------
     def path(self, node: str, key: str) -> Path:
@@ -222,25 +301,14 @@ class ArtifactStore:
         except json.JSONDecodeError as exc:
             raise CorruptArtifactError(node, key, f"unreadable manifest ({exc})") from exc
         group = self.path(node, key)
-        recorded = man.get("files", {})
-        if _total(recorded) != man.get("sha256"):
-            raise CorruptArtifactError(node, key, "the manifest's own checksum does not match")
         found = {}
         for dirpath, _d, names in os.walk(group):
             for name in names:
-                rel = (Path(dirpath) / name).relative_to(group).as_posix()
+                p = Path(dirpath) / name
+                rel = p.relative_to(group).as_posix()
                 if rel != MANIFEST:
-                    found[rel] = True
-        extra = sorted(set(found) - set(recorded))
-        missing = sorted(set(recorded) - set(found))
-        if extra or missing:
-            raise CorruptArtifactError(node, key, f"files missing {missing}, unexpected {extra}")
-        for rel, (size, digest) in recorded.items():
-            p = group / rel
-            if p.stat().st_size != size:
-                raise CorruptArtifactError(node, key, f"{rel}: size {p.stat().st_size} != {size}")
-            if _sha256_file(p) != digest:
-                raise CorruptArtifactError(node, key, f"{rel}: sha256 mismatch")
+                    found[rel] = p.stat().st_size
+        _check_manifest(node, key, man, found, lambda rel: _sha256_file(group / rel))
 
     def open(self, node: str, key: str, *, verify: bool = True):
         """Open a committed artifact as an ``xarray.Dataset`` (lazy, not dask-backed).
@@ -324,42 +392,17 @@ class ArtifactStore:
         Returns ``False`` when another writer published the same key first (its
         artifact is kept; pure nodes make the two identical in data).
         """
-        import zarr
-
-        group = staging / "group"
-        ds = dataset.copy()
-        for var in ds.variables.values():
-            var.encoding = {}
-        _quiet()
-        delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
-        delayed.compute(scheduler="synchronous")
-        zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
-        if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
-            os.rename(files_dir, group / FILES_DIR)
-        zarr.consolidate_metadata(group)
-        # Verify before publishing: the consolidated metadata (what readers open) must
-        # describe every variable with its shape. Parsing JSON is enough; the bytes
-        # themselves are pinned by the manifest below.
-        meta = json.loads((group / "zarr.json").read_text())
-        arrays = (meta.get("consolidated_metadata") or {}).get("metadata", {})
-        for name, var in ds.variables.items():
-            if name not in arrays or tuple(arrays[name].get("shape", ())) != var.shape:
-                raise RuntimeError(
-                    f"{node}/{key}: variable {name!r} is missing from the written group"
-                )
-        files = _manifest_of(group)
-        man = {"format": 1, "node": node, "key": key, "files": files, "sha256": _total(files)}
-        (group / MANIFEST).write_text(json.dumps(man, indent=1))
-        final = self.path(node, key)
         try:
-            os.rename(group, final)
-        except OSError as exc:
-            if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
-                raise
-            return False
+            group = write_group(staging / "group", node, key, dataset, provenance, files_dir)
+            try:
+                os.rename(group, self.path(node, key))
+            except OSError as exc:
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                    raise
+                return False
+            return True
         finally:
             shutil.rmtree(staging, ignore_errors=True)
-        return True
 
     def quarantine(self, node: str, key: str, reason: str) -> Path | None:
         """Move a corrupt artifact aside (never deleted silently); None if already gone."""
@@ -385,3 +428,196 @@ class ArtifactStore:
         except FileNotFoundError:
             return
         shutil.rmtree(trash, ignore_errors=True)
+
+
+class FsspecArtifactStore(ArtifactStore):
+    """The store on any fsspec filesystem (object stores included).
+
+    Same layout and manifest; what differs is the publish step. Object stores have no
+    atomic directory rename, so an artifact is written completely in a local staging
+    directory, uploaded file by file, and the manifest is uploaded LAST: it is the commit
+    marker that :meth:`has` looks for. An interrupted upload leaves a group without a
+    manifest, which is never read and is overwritten by the next writer (same key, same
+    bytes); ``gc`` lists it as incomplete. There is no inter-process lock: two writers of
+    one key may both upload (identical data); a torn mix is caught by the checksum.
+    Staging and side files live on local disk (``tempfile``).
+    """
+
+    def __init__(self, root: str | os.PathLike[str]) -> None:
+        import fsspec
+
+        self._url = os.fspath(root).rstrip("/")
+        self.fs, base = fsspec.core.url_to_fs(self._url)
+        self.root = PurePosixPath(base.rstrip("/") or "/")  # type: ignore[assignment]
+        self._scheme = self._url.split("://", 1)[0]
+
+    @property
+    def url(self) -> str:
+        return self._url
+
+    def _p(self, *parts: str) -> str:
+        return "/".join([str(self.root).rstrip("/"), *parts])
+
+    def _u(self, *parts: str) -> str:
+        return "/".join([self._url, *parts])
+
+    def path(self, node: str, key: str) -> PurePosixPath:  # type: ignore[override]
+        return self.root / node / key
+
+    def read_text(self, rel: str) -> str | None:
+        try:
+            return self.fs.cat_file(self._p(rel)).decode()
+        except FileNotFoundError:
+            return None
+
+    def write_text(self, rel: str, text: str) -> None:
+        self.fs.pipe_file(self._p(rel), text.encode())  # one object: atomic on object stores
+
+    def list_names(self, rel_dir: str, suffix: str) -> list[str]:
+        try:
+            names = [PurePosixPath(p).name for p in self.fs.ls(self._p(rel_dir), detail=False)]
+        except FileNotFoundError:
+            return []
+        return sorted(
+            n[: -len(suffix)] for n in names if n.endswith(suffix) and not n.startswith(".")
+        )
+
+    def ensure(self, node: str | None = None) -> None:
+        for rel in ["zarr.json"] + ([f"{node}/zarr.json"] if node else []):
+            if not self.fs.exists(self._p(rel)):
+                self.fs.pipe_file(self._p(rel), _GROUP_JSON.encode())
+
+    @contextlib.contextmanager
+    def lock(self, name: str) -> Iterator[None]:
+        yield  # no portable lock on object stores: correctness rests on the manifest
+
+    def prune_locks(self) -> int:
+        return 0
+
+    def has(self, node: str, key: str) -> bool:
+        return self.fs.exists(self._p(node, key, MANIFEST))
+
+    def manifest(self, node: str, key: str) -> dict[str, Any]:
+        text = self.read_text(f"{node}/{key}/{MANIFEST}")
+        if text is None:
+            raise MissingArtifactError(f"{node}/{key}")
+        return json.loads(text)
+
+    def attrs(self, node: str, key: str) -> dict[str, Any]:
+        text = self.read_text(f"{node}/{key}/zarr.json")
+        if text is None:
+            raise MissingArtifactError(f"{node}/{key}")
+        return json.loads(text).get("attributes", {})
+
+    def _found(self, group: str) -> dict[str, int]:
+        out = {}
+        for path, info in self.fs.find(group, detail=True).items():
+            rel = PurePosixPath(path).relative_to(PurePosixPath(group)).as_posix()
+            if rel != MANIFEST:
+                out[rel] = int(info["size"])
+        return out
+
+    def verify(self, node: str, key: str) -> None:
+        try:
+            man = self.manifest(node, key)
+        except json.JSONDecodeError as exc:
+            raise CorruptArtifactError(node, key, f"unreadable manifest ({exc})") from exc
+        group = self._p(node, key)
+        found = self._found(group)
+
+        def digest(rel: str) -> str:
+            return hashlib.sha256(self.fs.cat_file(f"{group}/{rel}")).hexdigest()
+
+        _check_manifest(node, key, man, found, digest)
+
+    def open(self, node: str, key: str, *, verify: bool = True):
+        import xarray as xr
+
+        if not self.has(node, key):
+            raise MissingArtifactError(f"{node}/{key}")
+        if verify:
+            self.verify(node, key)
+        _quiet()
+        return xr.open_zarr(self._u(node, key), consolidated=True, chunks=None)
+
+    def files(self, node: str, key: str) -> dict[str, str]:  # type: ignore[override]
+        d = self._p(node, key, FILES_DIR)
+        try:
+            found = self.fs.find(d)
+        except FileNotFoundError:
+            return {}
+        rel = {p: PurePosixPath(p).relative_to(PurePosixPath(d)).as_posix() for p in found}
+        return {rel[p]: self.fs.unstrip_protocol(p) for p in sorted(found)}
+
+    def _dirs(self, path: str) -> list[str]:
+        try:
+            return sorted(p for p in self.fs.ls(path, detail=False) if self.fs.isdir(p))
+        except FileNotFoundError:
+            return []
+
+    def artifacts(self) -> list[ArtifactRef]:
+        out = []
+        for nd in self._dirs(str(self.root)):
+            node = PurePosixPath(nd).name
+            if node.startswith(("_", ".")):
+                continue
+            for kd in self._dirs(nd):
+                key = PurePosixPath(kd).name
+                if not key.startswith(".") and self.has(node, key):
+                    out.append(ArtifactRef(node, key, self.path(node, key)))
+        return out
+
+    def stale_temporaries(self, max_age_s: float = 86400.0) -> list[PurePosixPath]:  # type: ignore[override]
+        """Groups whose upload never finished (no manifest)."""
+        out = []
+        for nd in self._dirs(str(self.root)):
+            node = PurePosixPath(nd).name
+            if node.startswith(("_", ".")):
+                continue
+            for kd in self._dirs(nd):
+                if not self.fs.exists(f"{kd}/{MANIFEST}"):
+                    out.append(PurePosixPath(kd))
+        return out
+
+    def quarantined(self) -> list[PurePosixPath]:  # type: ignore[override]
+        return [
+            PurePosixPath(p) for nd in self._dirs(self._p("_quarantine")) for p in self._dirs(nd)
+        ]
+
+    def staging(self, node: str, key: str) -> Path:
+        import tempfile
+
+        self.ensure(node)
+        return Path(tempfile.mkdtemp(prefix=f"cp4d-{node}-{key[:12]}-"))
+
+    def commit(self, node, key, dataset, provenance, staging, files_dir=None) -> bool:
+        try:
+            group = write_group(staging / "group", node, key, dataset, provenance, files_dir)
+            if self.has(node, key):
+                return False
+            final = self._p(node, key)
+            rels = sorted(p.relative_to(group).as_posix() for p in group.rglob("*") if p.is_file())
+            for rel in [r for r in rels if r != MANIFEST] + [MANIFEST]:  # the marker last
+                self.fs.put_file(str(group / rel), f"{final}/{rel}")
+            return True
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+
+    def quarantine(self, node: str, key: str, reason: str) -> PurePosixPath | None:  # type: ignore[override]
+        stamp = f"{key}-{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        dest = self._p("_quarantine", node, stamp)
+        src = self._p(node, key)
+        if not self.fs.exists(src):
+            return None
+        # Drop the commit marker first, so no reader trusts the group while it moves.
+        self.fs.rm_file(f"{src}/{MANIFEST}")
+        self.fs.mv(src, dest, recursive=True)
+        self.fs.pipe_file(f"{dest}.reason.txt", (reason + "\n").encode())
+        return PurePosixPath(dest)
+
+    def remove(self, path) -> None:  # type: ignore[override]
+        p = str(path)
+        if self.fs.exists(f"{p}/{MANIFEST}"):
+            self.fs.rm_file(f"{p}/{MANIFEST}")  # uncommit first
+        if self.fs.exists(p):
+            self.fs.rm(p, recursive=True)
