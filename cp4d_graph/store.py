@@ -294,12 +294,8 @@ class ArtifactStore:
             raise MissingArtifactError(f"{node}/{key}") from None
         return meta.get("attributes", {})
 
-    def verify(self, node: str, key: str) -> None:
-        """Re-hash every file against the manifest; raise CorruptArtifactError on a mismatch."""
-        try:
-            man = self.manifest(node, key)
-        except json.JSONDecodeError as exc:
-            raise CorruptArtifactError(node, key, f"unreadable manifest ({exc})") from exc
+    def _sizes(self, node: str, key: str) -> dict[str, int]:
+        """``{relative path: size}`` of the artifact's files, manifest excluded."""
         group = self.path(node, key)
         found = {}
         for dirpath, _d, names in os.walk(group):
@@ -308,7 +304,23 @@ class ArtifactStore:
                 rel = p.relative_to(group).as_posix()
                 if rel != MANIFEST:
                     found[rel] = p.stat().st_size
-        _check_manifest(node, key, man, found, lambda rel: _sha256_file(group / rel))
+        return found
+
+    def _digest(self, node: str, key: str, rel: str) -> str:
+        return _sha256_file(self.path(node, key) / rel)
+
+    def _target(self, node: str, key: str) -> str | Path:
+        """What xarray opens for this artifact."""
+        return self.path(node, key)
+
+    def verify(self, node: str, key: str) -> None:
+        """Re-hash every file against the manifest; raise CorruptArtifactError on a mismatch."""
+        try:
+            man = self.manifest(node, key)
+        except json.JSONDecodeError as exc:
+            raise CorruptArtifactError(node, key, f"unreadable manifest ({exc})") from exc
+        found = self._sizes(node, key)
+        _check_manifest(node, key, man, found, lambda rel: self._digest(node, key, rel))
 
     def open(self, node: str, key: str, *, verify: bool = True):
         """Open a committed artifact as an ``xarray.Dataset`` (lazy, not dask-backed).
@@ -322,7 +334,7 @@ class ArtifactStore:
         if verify:
             self.verify(node, key)
         _quiet()
-        return xr.open_zarr(self.path(node, key), consolidated=True, chunks=None)
+        return xr.open_zarr(self._target(node, key), consolidated=True, chunks=None)
 
     def files(self, node: str, key: str) -> dict[str, Path]:
         """The artifact's side files: ``{name: absolute path}``."""
@@ -509,7 +521,8 @@ class FsspecArtifactStore(ArtifactStore):
             raise MissingArtifactError(f"{node}/{key}")
         return json.loads(text).get("attributes", {})
 
-    def _found(self, group: str) -> dict[str, int]:
+    def _sizes(self, node: str, key: str) -> dict[str, int]:
+        group = self._p(node, key)
         out = {}
         for path, info in self.fs.find(group, detail=True).items():
             rel = PurePosixPath(path).relative_to(PurePosixPath(group)).as_posix()
@@ -517,28 +530,11 @@ class FsspecArtifactStore(ArtifactStore):
                 out[rel] = int(info["size"])
         return out
 
-    def verify(self, node: str, key: str) -> None:
-        try:
-            man = self.manifest(node, key)
-        except json.JSONDecodeError as exc:
-            raise CorruptArtifactError(node, key, f"unreadable manifest ({exc})") from exc
-        group = self._p(node, key)
-        found = self._found(group)
+    def _digest(self, node: str, key: str, rel: str) -> str:
+        return hashlib.sha256(self.fs.cat_file(self._p(node, key, rel))).hexdigest()
 
-        def digest(rel: str) -> str:
-            return hashlib.sha256(self.fs.cat_file(f"{group}/{rel}")).hexdigest()
-
-        _check_manifest(node, key, man, found, digest)
-
-    def open(self, node: str, key: str, *, verify: bool = True):
-        import xarray as xr
-
-        if not self.has(node, key):
-            raise MissingArtifactError(f"{node}/{key}")
-        if verify:
-            self.verify(node, key)
-        _quiet()
-        return xr.open_zarr(self._u(node, key), consolidated=True, chunks=None)
+    def _target(self, node: str, key: str) -> str:
+        return self._u(node, key)
 
     def files(self, node: str, key: str) -> dict[str, str]:  # type: ignore[override]
         d = self._p(node, key, FILES_DIR)
