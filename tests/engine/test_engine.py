@@ -149,7 +149,10 @@ def test_verify_detects_corrupt_hit(tmp_path, counts):
     key = first.records["a"]["stages"]["double"]["key"]
     _flip_a_chunk_byte(store, "double", key)
     counts.clear()
-    assert build(PIPELINE, sc, store, progress=False).executed == 0  # hits read nothing
+    plain = build(PIPELINE, sc, store, progress=False)
+    # Hits read no data: the flipped byte goes unnoticed without --verify.
+    assert plain.executed == 0 and not store.quarantined()
+    assert {e.kind for e in plain.events} == {EventKind.HIT}
     report = build(PIPELINE, sc, store, progress=False, verify=True)
     assert counts == {"double": 1}
     ev = {e.node: e for e in report.events}
