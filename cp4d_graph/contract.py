@@ -90,8 +90,10 @@ class Artifact:
 class NodeContext:
     """What a running node may use besides its parameters and inputs.
 
-    ``scene``: the scene name. ``scene_dir``: the directory of the scene file (resolve the
-    scene's relative paths against it; ``file=True`` params are already resolved).
+    ``scene``: the name of the first scene that needed this key (scenes with equal keys
+    share one computation: it must not change results). ``scene_dir``: that scene
+    file's directory (a file a node reads must be a ``file=True`` param, already
+    resolved, so that its bytes enter the key).
     ``key``: this evaluation's cache key. ``seed``: a 63-bit seed derived from the key,
     the only source of randomness a node may use (see :meth:`rng`). ``store``: the
     artifact store's root (read-only use). ``files_dir``: an empty staging directory for
