@@ -102,6 +102,11 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="only these scenes")
     p.add_argument(
+        "--stages",
+        action="store_true",
+        help="list every stage of every scene (default: only for named scenes and failed stages)",
+    )
+    p.add_argument(
         "--explain",
         action="store_true",
         help="show the cache decision of every stage (hit / miss and why / corrupt-recompute)",
@@ -206,6 +211,8 @@ def _cmd_status(args) -> int:
             e = rec["error"]
             print(f"  {e['node']}: {e['type']}: {e['message']}")
         for stage, st in rec["stages"].items():
+            if not (args.stages or args.explain or args.scenes or st["status"] == "failed"):
+                continue  # the overview: one line per scene, plus what failed
             key = (st["key"] or "-")[:12]
             line = f"  {stage:<16} {st['status']:<8} {key}"
             if st.get("error"):
@@ -221,6 +228,7 @@ def _cmd_status(args) -> int:
                 why = f" ({ev['reason']})" if ev.get("reason") else ""
                 line += f"  [{ev['kind']}{why}{': ' + ev['detail'] if ev.get('detail') else ''}]"
             print(line)
+    print(f"{len(names)} scene(s): {len(names) - failed} ok, {failed} failed or not built")
     return EXIT_FAILED if failed else EXIT_OK
 
 
