@@ -8,7 +8,7 @@ import pytest
 
 from cp4d_graph import Scene, build, load_dataset, open_scene
 from nodes.examples import PIPELINE
-from tests.engine.conftest import REPO
+from tests.engine.engine_helpers import REPO
 
 
 def heat_scene(name, root, n, modes=(1, 1), **heat):

@@ -14,7 +14,7 @@ import yaml
 
 from cp4d_graph import ArtifactStore, Scene, build, open_scene
 from cp4d_graph.index import read_index
-from tests.engine.conftest import REPO, TOY, cli_env, cp4d, write_dataset
+from tests.engine.engine_helpers import REPO, TOY, cli_env, cp4d, write_dataset
 
 
 def _scenes(n: int) -> dict[str, dict]:
