@@ -213,3 +213,45 @@ def test_gc_dry_run_lists_exactly_the_unreferenced_and_gc_removes_only_those(tmp
     assert not list((store.root / "_locks").glob("*.lock"))  # idle lock files pruned
     again = cp4d("build", str(ds), "--pipeline", TOY, "--store", str(store.root), "-q", check=True)
     assert "executed 0 node(s)" in again.stdout
+
+
+def test_kill_9_of_a_distributed_worker_mid_write(tmp_path):
+    """The worker writing `slow` dies; Dask reruns the task elsewhere; nothing corrupt."""
+    import threading
+
+    from tests.engine.toy_pipeline import PIPELINE
+
+    store = ArtifactStore(tmp_path / "store")
+    sc = [Scene("w", {"size": {"n": 12}, "write_delay": 0.4}, tmp_path)]
+    out: dict = {}
+    t = threading.Thread(
+        target=lambda: out.update(
+            r=build(PIPELINE, sc, store, until=["slow"], workers=2, cores=2, progress=False)
+        )
+    )
+    t.start()
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        tmps = [p for p in store.root.glob("slow/.tmp-*") if list(p.glob("group/z/c/*"))]
+        if tmps:
+            break
+        time.sleep(0.02)
+    else:
+        pytest.fail("the write never started")
+    pid = int(tmps[0].name.split("~")[2])
+    assert pid != os.getpid()
+    (src,) = store.artifacts()
+    before = store.manifest("source", src.key)
+    os.kill(pid, signal.SIGKILL)
+    t.join(timeout=300)
+    report = out["r"]
+    assert report.ok, report.records
+    key = report.records["w"]["stages"]["slow"]["key"]
+    store.verify("slow", key)
+    arts = open_scene(store, "w")
+    np.testing.assert_array_equal(arts["slow"].z.values, 3.0 * arts["source"].x.values)
+    dead = store.stale_temporaries()
+    assert [int(p.name.split("~")[2]) for p in dead] == [pid]
+    # Only `slow` was redone: `source` is the artifact committed before the kill.
+    assert report.records["w"]["stages"]["source"]["key"] == src.key
+    assert store.manifest("source", src.key) == before
