@@ -255,3 +255,28 @@ def test_kill_9_of_a_distributed_worker_mid_write(tmp_path):
     # Only `slow` was redone: `source` is the artifact committed before the kill.
     assert report.records["w"]["stages"]["source"]["key"] == src.key
     assert store.manifest("source", src.key) == before
+
+
+def test_pipeline_selection_env_and_errors(tmp_path):
+    scene = tmp_path / "p.yaml"
+    scene.write_text(yaml.safe_dump({"name": "p", "size": {"n": 4}}))
+    store = str(tmp_path / "store")
+    env = {**cli_env(), "CP4D_PIPELINE": TOY}
+    out = subprocess.run(
+        [sys.executable, "-m", "cp4d_graph.cli", "run", str(scene), "--store", store, "-q"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert read_index(ArtifactStore(store), "p")["pipeline"] == "toy"
+    bad = cp4d("run", str(scene), "--store", store, "--pipeline", "no_such_module:P")
+    assert bad.returncode == 2 and "pipeline 'no_such_module:P': cannot import" in bad.stderr
+    from cp4d_graph.defaults import DEFAULT_PIPELINE
+    from cp4d_graph.pipeline import load_pipeline
+
+    # Without --pipeline or $CP4D_PIPELINE, the one default in cp4d_graph/defaults.py.
+    os.environ.pop("CP4D_PIPELINE", None)
+    assert load_pipeline().name == load_pipeline(DEFAULT_PIPELINE).name
