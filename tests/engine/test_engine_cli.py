@@ -257,7 +257,7 @@ def test_kill_9_of_a_distributed_worker_mid_write(tmp_path):
     assert store.manifest("source", src.key) == before
 
 
-def test_pipeline_selection_env_and_errors(tmp_path):
+def test_pipeline_selection_env_and_errors(tmp_path, monkeypatch):
     scene = tmp_path / "p.yaml"
     scene.write_text(yaml.safe_dump({"name": "p", "size": {"n": 4}}))
     store = str(tmp_path / "store")
@@ -278,5 +278,5 @@ def test_pipeline_selection_env_and_errors(tmp_path):
     from cp4d_graph.pipeline import load_pipeline
 
     # Without --pipeline or $CP4D_PIPELINE, the one default in cp4d_graph/defaults.py.
-    os.environ.pop("CP4D_PIPELINE", None)
+    monkeypatch.delenv("CP4D_PIPELINE", raising=False)
     assert load_pipeline().name == load_pipeline(DEFAULT_PIPELINE).name
