@@ -102,6 +102,11 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="only these scenes")
     p.add_argument(
+        "--stages",
+        action="store_true",
+        help="list every stage of every scene (default: only for named scenes and failed stages)",
+    )
+    p.add_argument(
         "--explain",
         action="store_true",
         help="show the cache decision of every stage (hit / miss and why / corrupt-recompute)",
@@ -178,7 +183,7 @@ def _cmd_build(args, dataset: bool) -> int:
         progress=not args.quiet,
     )
     _summary(report)
-    print(f"store: {store.root}")
+    print(f"store: {store.url}")
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
@@ -189,7 +194,7 @@ def _cmd_status(args) -> int:
     store = ArtifactStore(args.store or _store_default())
     names = args.scenes or scenes(store)
     if not names:
-        print(f"no scenes in {store.root}")
+        print(f"no scenes in {store.url}")
         return EXIT_OK
     failed = 0
     for name in names:
@@ -206,6 +211,8 @@ def _cmd_status(args) -> int:
             e = rec["error"]
             print(f"  {e['node']}: {e['type']}: {e['message']}")
         for stage, st in rec["stages"].items():
+            if not (args.stages or args.explain or args.scenes or st["status"] == "failed"):
+                continue  # the overview: one line per scene, plus what failed
             key = (st["key"] or "-")[:12]
             line = f"  {stage:<16} {st['status']:<8} {key}"
             if st.get("error"):
@@ -221,6 +228,7 @@ def _cmd_status(args) -> int:
                 why = f" ({ev['reason']})" if ev.get("reason") else ""
                 line += f"  [{ev['kind']}{why}{': ' + ev['detail'] if ev.get('detail') else ''}]"
             print(line)
+    print(f"{len(names)} scene(s): {len(names) - failed} ok, {failed} failed or not built")
     return EXIT_FAILED if failed else EXIT_OK
 
 
@@ -232,7 +240,7 @@ def _cmd_show(args) -> int:
     rec = read_index(store, args.scene)
     if rec is None:
         print(
-            f"cp4d: scene {args.scene!r} is not in {store.root}; built: {scenes(store)}",
+            f"cp4d: scene {args.scene!r} is not in {store.url}; built: {scenes(store)}",
             file=sys.stderr,
         )
         return EXIT_USAGE

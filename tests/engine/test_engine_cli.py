@@ -14,7 +14,7 @@ import yaml
 
 from cp4d_graph import ArtifactStore, Scene, build, open_scene
 from cp4d_graph.index import read_index
-from tests.engine.conftest import REPO, TOY, cli_env, cp4d, write_dataset
+from tests.engine.engine_helpers import REPO, TOY, cli_env, cp4d, write_dataset
 
 
 def _scenes(n: int) -> dict[str, dict]:
@@ -213,3 +213,70 @@ def test_gc_dry_run_lists_exactly_the_unreferenced_and_gc_removes_only_those(tmp
     assert not list((store.root / "_locks").glob("*.lock"))  # idle lock files pruned
     again = cp4d("build", str(ds), "--pipeline", TOY, "--store", str(store.root), "-q", check=True)
     assert "executed 0 node(s)" in again.stdout
+
+
+def test_kill_9_of_a_distributed_worker_mid_write(tmp_path):
+    """The worker writing `slow` dies; Dask reruns the task elsewhere; nothing corrupt."""
+    import threading
+
+    from tests.engine.toy_pipeline import PIPELINE
+
+    store = ArtifactStore(tmp_path / "store")
+    sc = [Scene("w", {"size": {"n": 12}, "write_delay": 0.4}, tmp_path)]
+    out: dict = {}
+    t = threading.Thread(
+        target=lambda: out.update(
+            r=build(PIPELINE, sc, store, until=["slow"], workers=2, cores=2, progress=False)
+        )
+    )
+    t.start()
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        tmps = [p for p in store.root.glob("slow/.tmp-*") if list(p.glob("group/z/c/*"))]
+        if tmps:
+            break
+        time.sleep(0.02)
+    else:
+        pytest.fail("the write never started")
+    pid = int(tmps[0].name.split("~")[2])
+    assert pid != os.getpid()
+    (src,) = store.artifacts()
+    before = store.manifest("source", src.key)
+    os.kill(pid, signal.SIGKILL)
+    t.join(timeout=300)
+    report = out["r"]
+    assert report.ok, report.records
+    key = report.records["w"]["stages"]["slow"]["key"]
+    store.verify("slow", key)
+    arts = open_scene(store, "w")
+    np.testing.assert_array_equal(arts["slow"].z.values, 3.0 * arts["source"].x.values)
+    dead = store.stale_temporaries()
+    assert [int(p.name.split("~")[2]) for p in dead] == [pid]
+    # Only `slow` was redone: `source` is the artifact committed before the kill.
+    assert report.records["w"]["stages"]["source"]["key"] == src.key
+    assert store.manifest("source", src.key) == before
+
+
+def test_pipeline_selection_env_and_errors(tmp_path, monkeypatch):
+    scene = tmp_path / "p.yaml"
+    scene.write_text(yaml.safe_dump({"name": "p", "size": {"n": 4}}))
+    store = str(tmp_path / "store")
+    env = {**cli_env(), "CP4D_PIPELINE": TOY}
+    out = subprocess.run(
+        [sys.executable, "-m", "cp4d_graph.cli", "run", str(scene), "--store", store, "-q"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert read_index(ArtifactStore(store), "p")["pipeline"] == "toy"
+    bad = cp4d("run", str(scene), "--store", store, "--pipeline", "no_such_module:P")
+    assert bad.returncode == 2 and "pipeline 'no_such_module:P': cannot import" in bad.stderr
+    from cp4d_graph.defaults import DEFAULT_PIPELINE
+    from cp4d_graph.pipeline import load_pipeline
+
+    # Without --pipeline or $CP4D_PIPELINE, the one default in cp4d_graph/defaults.py.
+    monkeypatch.delenv("CP4D_PIPELINE", raising=False)
+    assert load_pipeline().name == load_pipeline(DEFAULT_PIPELINE).name
