@@ -135,37 +135,51 @@ def footprint_bounds(mu: float, mv: float, r: int, width: int, height: int) -> t
     return x0, x1, y0, y1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def bin_gaussians(mean2d, radius, order, width: int, height: int, tile: int):
     """Tile lists in front-to-back order.
 
     ``order`` is the visible Gaussians sorted by depth. Returns (offsets (n_tiles+1,), ids), the
-    Gaussians of tile t being ids[offsets[t]:offsets[t+1]], in order.
+    Gaussians of tile t being ids[offsets[t]:offsets[t+1]], in order. The (tile, Gaussian) pairs
+    are generated in parallel, then grouped by a stable counting sort on the tile.
     """
     ntx = (width + tile - 1) // tile
     nty = (height + tile - 1) // tile
-    counts = np.zeros(ntx * nty + 1, dtype=np.int64)
-    for k in range(order.shape[0]):
+    m = order.shape[0]
+    rect = np.empty((m, 4), dtype=np.int64)
+    n_pairs = np.zeros(m + 1, dtype=np.int64)
+    for k in prange(m):
         g = order[k]
         x0, x1, y0, y1 = footprint_bounds(mean2d[g, 0], mean2d[g, 1], radius[g], width, height)
         if x0 > x1 or y0 > y1:
-            continue
-        for ty in range(y0 // tile, y1 // tile + 1):
-            for tx in range(x0 // tile, x1 // tile + 1):
-                counts[ty * ntx + tx + 1] += 1
+            rect[k, 0], rect[k, 1], rect[k, 2], rect[k, 3] = 1, 0, 1, 0
+        else:
+            rect[k, 0], rect[k, 1], rect[k, 2], rect[k, 3] = (
+                x0 // tile,
+                x1 // tile,
+                y0 // tile,
+                y1 // tile,
+            )
+            n_pairs[k + 1] = (rect[k, 1] - rect[k, 0] + 1) * (rect[k, 3] - rect[k, 2] + 1)
+    start = np.cumsum(n_pairs)
+    pair_tile = np.empty(start[-1], dtype=np.int64)
+    for k in prange(m):
+        e = start[k]
+        for ty in range(rect[k, 2], rect[k, 3] + 1):
+            for tx in range(rect[k, 0], rect[k, 1] + 1):
+                pair_tile[e] = ty * ntx + tx
+                e += 1
+    counts = np.zeros(ntx * nty + 1, dtype=np.int64)
+    for e in range(pair_tile.shape[0]):
+        counts[pair_tile[e] + 1] += 1
     offsets = np.cumsum(counts)
     fill = offsets[:-1].copy()
-    ids = np.empty(offsets[-1], dtype=np.int64)
-    for k in range(order.shape[0]):
-        g = order[k]
-        x0, x1, y0, y1 = footprint_bounds(mean2d[g, 0], mean2d[g, 1], radius[g], width, height)
-        if x0 > x1 or y0 > y1:
-            continue
-        for ty in range(y0 // tile, y1 // tile + 1):
-            for tx in range(x0 // tile, x1 // tile + 1):
-                t = ty * ntx + tx
-                ids[fill[t]] = g
-                fill[t] += 1
+    ids = np.empty(pair_tile.shape[0], dtype=np.int64)
+    for k in range(m):  # stable: pairs are visited in depth order
+        for e in range(start[k], start[k + 1]):
+            t = pair_tile[e]
+            ids[fill[t]] = order[k]
+            fill[t] += 1
     return offsets, ids
 
 

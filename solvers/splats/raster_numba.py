@@ -79,12 +79,23 @@ def composite_tiles(
             x1 = min(x1, tx1)
             y0 = max(y0, ty0)
             y1 = min(y1, ty1)
+            if op < ALPHA_MIN:
+                continue
+            # alpha >= 1/255 only inside the ellipse Q = a dx^2 + 2 b dx dy + c dy^2 <= K; each
+            # row's pixel range is cut to it (with a margin: the exact test below still decides)
+            K = 2.0 * math.log(op / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
             cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
             z = depth[g]
             for py in range(y0, y1 + 1):
                 dy = py - mv
+                disc = (b * dy) ** 2 - a * (c * dy * dy - K)
+                if disc < 0.0:
+                    continue
+                sq = math.sqrt(disc)
+                xa = max(x0, int(math.ceil(mu + (-b * dy - sq) / a)))
+                xb = min(x1, int(math.floor(mu + (-b * dy + sq) / a)))
                 row = (py - ty0) * tw - tx0
-                for px in range(x0, x1 + 1):
+                for px in range(xa, xb + 1):
                     p = row + px
                     if not live[p]:
                         continue
