@@ -974,3 +974,195 @@ def advance(
     out[2] = n_sub
     out[3] = maxc
     out[4] = maxpen
+
+
+STATUS_BUDGET = 3
+
+
+@njit(cache=True, nogil=True)
+def substeps_for_frame(frame_dt, max_dt, limit, grav, S, F, K, sleep):
+    """(n, fastest body): dt <= max_dt and no point of an awake body moves more than
+    `limit` per substep, counting the speed gravity adds over the frame."""
+    g = math.sqrt(grav[0] ** 2 + grav[1] ** 2 + grav[2] ** 2)
+    vmax = 0.0
+    imax = 0
+    for i in range(S.shape[0]):
+        if sleep[i] != 0:
+            continue
+        v = math.sqrt(S[i, 7] ** 2 + S[i, 8] ** 2 + S[i, 9] ** 2)
+        v += math.sqrt(S[i, 10] ** 2 + S[i, 11] ** 2 + S[i, 12] ** 2) * F[i, F_RB]
+        if K[i, K_FIXED] == 0:
+            v += abs(F[i, F_GS]) * g * frame_dt
+        if v > vmax:
+            vmax = v
+            imax = i
+    n = max(int(math.ceil(frame_dt / max_dt - 1e-9)), 1)
+    if vmax > 0.0:
+        n = max(n, int(math.ceil(vmax * frame_dt / limit - 1e-9)))
+    return n, imax
+
+
+@njit(cache=True, nogil=True)
+def run_frames(
+    f0,
+    n_frames,
+    frame_dt,
+    max_dt,
+    limit,
+    max_sub,
+    grav,
+    prm,
+    S,
+    F,
+    K,
+    Ib,
+    Ibinv,
+    ext,
+    sleep,
+    sleep_t,
+    poff,
+    ppos,
+    prad,
+    gmeta,
+    gdata,
+    planes,
+    fields,
+    cdata,
+    cposes,
+    R,
+    Iw,
+    im,
+    ci,
+    cf,
+    ncount,
+    pkey,
+    pimp,
+    warm,
+    o_state,
+    o_count,
+    o_sleep,
+    o_pen,
+    o_nsub,
+    status,
+):
+    """Frames f0+1..n_frames in one call, written to o_*[f]. status: code, frame, body,
+    substep, substeps wanted. On overflow the state is restored to the frame's start."""
+    N = S.shape[0]
+    S0 = np.empty_like(S)
+    sl0 = np.empty_like(sleep)
+    st0 = np.empty_like(sleep_t)
+    w0 = np.empty_like(warm)
+    track = np.zeros((1, N, 13))
+    out = np.zeros(5)
+    for f in range(f0 + 1, n_frames + 1):
+        n, imax = substeps_for_frame(frame_dt, max_dt, limit, grav, S, F, K, sleep)
+        if n > max_sub:
+            status[0] = STATUS_BUDGET
+            status[1] = f
+            status[2] = imax
+            status[4] = n
+            return
+        S0[:] = S
+        sl0[:] = sleep
+        st0[:] = sleep_t
+        w0[:] = warm
+        advance(
+            n,
+            frame_dt / n,
+            grav,
+            prm,
+            S,
+            F,
+            K,
+            Ib,
+            Ibinv,
+            ext,
+            sleep,
+            sleep_t,
+            poff,
+            ppos,
+            prad,
+            gmeta,
+            gdata,
+            planes,
+            fields,
+            cdata,
+            cposes,
+            R,
+            Iw,
+            im,
+            ci,
+            cf,
+            ncount,
+            pkey,
+            pimp,
+            warm,
+            track,
+            False,
+            out,
+        )
+        if out[0] != STATUS_OK:
+            status[0] = out[0]
+            status[1] = f
+            status[2] = out[1]
+            status[3] = out[2]
+            if out[0] == STATUS_OVERFLOW:
+                S[:] = S0
+                sleep[:] = sl0
+                sleep_t[:] = st0
+                warm[:] = 0.0
+            return
+        o_state[f] = S
+        o_count[f] = ncount
+        for i in range(N):
+            o_sleep[f, i] = sleep[i] != 0
+        o_pen[f] = out[4]
+        o_nsub[f] = n
+    status[0] = STATUS_OK
+    status[1] = n_frames
+
+
+@njit(cache=True, nogil=True)
+def diagnostics(states, mass, Ib, gscale, grav, out_ke, out_pe, out_lin, out_ang):
+    """Energies and momenta of the dynamic bodies (mass > 0) for states (T, N, 13)."""
+    T, N = states.shape[0], states.shape[1]
+    R = np.empty((N, 3, 3))
+    for t in range(T):
+        ke = 0.0
+        pe = 0.0
+        lx = ly = lz = 0.0
+        ax = ay = az = 0.0
+        for i in range(N):
+            m = mass[i]
+            if m <= 0.0:
+                continue
+            s = states[t]
+            quat_to_matrix(s, i, R)
+            # L_spin = R Ib R^T w
+            b0 = R[i, 0, 0] * s[i, 10] + R[i, 1, 0] * s[i, 11] + R[i, 2, 0] * s[i, 12]
+            b1 = R[i, 0, 1] * s[i, 10] + R[i, 1, 1] * s[i, 11] + R[i, 2, 1] * s[i, 12]
+            b2 = R[i, 0, 2] * s[i, 10] + R[i, 1, 2] * s[i, 11] + R[i, 2, 2] * s[i, 12]
+            c0 = Ib[i, 0, 0] * b0 + Ib[i, 0, 1] * b1 + Ib[i, 0, 2] * b2
+            c1 = Ib[i, 1, 0] * b0 + Ib[i, 1, 1] * b1 + Ib[i, 1, 2] * b2
+            c2 = Ib[i, 2, 0] * b0 + Ib[i, 2, 1] * b1 + Ib[i, 2, 2] * b2
+            sx = R[i, 0, 0] * c0 + R[i, 0, 1] * c1 + R[i, 0, 2] * c2
+            sy = R[i, 1, 0] * c0 + R[i, 1, 1] * c1 + R[i, 1, 2] * c2
+            sz = R[i, 2, 0] * c0 + R[i, 2, 1] * c1 + R[i, 2, 2] * c2
+            vx, vy, vz = s[i, 7], s[i, 8], s[i, 9]
+            px, py, pz = s[i, 0], s[i, 1], s[i, 2]
+            ke += 0.5 * m * (vx * vx + vy * vy + vz * vz) + 0.5 * (b0 * c0 + b1 * c1 + b2 * c2)
+            pe -= m * gscale[i] * (px * grav[0] + py * grav[1] + pz * grav[2])
+            lx += m * vx
+            ly += m * vy
+            lz += m * vz
+            ax += m * (py * vz - pz * vy) + sx
+            ay += m * (pz * vx - px * vz) + sy
+            az += m * (px * vy - py * vx) + sz
+        out_ke[t] = ke
+        out_pe[t] = pe
+        out_lin[t, 0] = lx
+        out_lin[t, 1] = ly
+        out_lin[t, 2] = lz
+        out_ang[t, 0] = ax
+        out_ang[t, 1] = ay
+        out_ang[t, 2] = az

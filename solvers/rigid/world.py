@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -247,35 +246,26 @@ class World:
         """(n, dt) for a frame: dt <= max_dt, and no point travels more than
         travel_fraction * (thinnest body) per substep, gravity's gain over the frame included."""
         self._pack()
-        S = self.S
-        awake = self.sleep == 0
-        v = (
-            np.linalg.norm(S[:, 7:10], axis=1)
-            + np.linalg.norm(S[:, 10:13], axis=1) * self.F[:, k.F_RB]
+        n, i = k.substeps_for_frame(
+            frame_dt, self.max_dt, self._limit(), self.gravity, self.S, self.F, self.K, self.sleep
         )
-        v = (
-            v
-            + np.abs(self.F[:, k.F_GS])
-            * (1 - self.K[:, k.K_FIXED])
-            * np.linalg.norm(self.gravity)
-            * frame_dt
-        )
-        v = np.where(awake, v, 0.0)
-        n = max(int(math.ceil(frame_dt / self.max_dt - 1e-9)), 1)
-        limit = self.travel_fraction * self.thickness
-        if v.max() > 0:
-            n = max(n, int(math.ceil(v.max() * frame_dt / limit - 1e-9)))
         if n > self.max_substeps_per_frame:
-            i = int(np.argmax(v))
-            raise SimulationError(
-                f"{n} substeps would be needed this frame to keep a {self.thickness:.3g} m thick body "
-                f"from tunnelling at {v[i]:.3g} m/s (max_substeps_per_frame={self.max_substeps_per_frame}); "
-                "raise max_substeps_per_frame or travel_fraction, or slow the body",
-                solver="rigid",
-                frame=self._frame,
-                body=self.names[i],
-            )
+            self._budget_error(n, i)
         return n, frame_dt / n
+
+    def _limit(self) -> float:
+        return self.travel_fraction * self.thickness
+
+    def _budget_error(self, n: int, i: int):
+        v = float(np.linalg.norm(self.S[i, 7:10]))
+        raise SimulationError(
+            f"{n} substeps would be needed this frame to keep a {self.thickness:.3g} m thick body "
+            f"from tunnelling at {v:.3g} m/s (max_substeps_per_frame={self.max_substeps_per_frame}); "
+            "raise max_substeps_per_frame or travel_fraction, or slow the body",
+            solver="rigid",
+            frame=self._frame,
+            body=self.names[i],
+        )
 
     def choose_substep(self, frame_dt: float) -> float:
         return self.choose_substeps(frame_dt)[1]
@@ -413,28 +403,33 @@ class World:
     poses = state
 
     # -- diagnostics ---------------------------------------------------------------------------
-    def diagnostics(self) -> dict[str, np.ndarray | float]:
+    def diagnostics(self, states: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Energies and momenta of the dynamic bodies for states (..., N, 13) (default: now).
+
+        kinetic (translational + rotational), potential (gravity, per body's gravity_scale),
+        linear momentum and angular momentum about the world origin."""
         self._pack()
-        S, m = self.S, self.mass
-        R = _quat_matrix(S[:, 3:7])
-        Iw = R @ self.Ib @ np.swapaxes(R, 1, 2)
-        dyn = m > 0
-        v, w, p = S[:, 7:10], S[:, 10:13], S[:, 0:3]
-        Iww = np.einsum("nij,nj->ni", Iw, w)
-        ke = 0.5 * (m * (v * v).sum(1)) + 0.5 * (w * Iww).sum(1)
-        pe = -m * self.F[:, k.F_GS] * (p @ self.gravity)
-        lin = (m[:, None] * v)[dyn].sum(0)
-        ang = (np.cross(p, m[:, None] * v) + Iww)[dyn].sum(0)
+        S = self.S if states is None else states
+        flat = np.ascontiguousarray(S.reshape(-1, S.shape[-2], 13))
+        T = flat.shape[0]
+        ke, pe, lin, ang = np.zeros(T), np.zeros(T), np.zeros((T, 3)), np.zeros((T, 3))
+        k.diagnostics(
+            flat, self.mass, self.Ib, self.F[:, k.F_GS].copy(), self.gravity, ke, pe, lin, ang
+        )
+        lead = S.shape[:-2]
         return {
-            "kinetic": float(ke[dyn].sum()),
-            "potential": float(pe[dyn].sum()),
-            "linear": lin,
-            "angular": ang,
+            "kinetic": ke.reshape(lead),
+            "potential": pe.reshape(lead),
+            "linear": lin.reshape(lead + (3,)),
+            "angular": ang.reshape(lead + (3,)),
         }
 
     # -- frames -------------------------------------------------------------------------------
     def run(self, n_frames: int, fps: float, record_track: bool = False) -> RigidRun:
-        """Simulate n_frames frames at fps; frame 0 of the result is the current state."""
+        """Simulate n_frames frames at fps; frame 0 of the result is the current state.
+
+        Without record_track every frame runs inside one Numba call; with it, each frame's
+        substep poses are kept and returned as a PoseTrack (one Python call per frame)."""
         if not (isinstance(n_frames, int | np.integer) and n_frames >= 0):
             raise ConfigError(f"n_frames must be an int >= 0, got {n_frames!r}")
         if not (np.isfinite(fps) and fps > 0):
@@ -442,55 +437,113 @@ class World:
         self._pack()
         N = len(self.bodies)
         F1 = n_frames + 1
-        out = {
-            "position": np.zeros((F1, N, 3)),
-            "orientation": np.zeros((F1, N, 4)),
-            "velocity": np.zeros((F1, N, 3)),
-            "angular_velocity": np.zeros((F1, N, 3)),
-            "contact_count": np.zeros((F1, N), dtype=np.int32),
-            "sleeping": np.zeros((F1, N), dtype=bool),
-            "kinetic_energy": np.zeros(F1),
-            "potential_energy": np.zeros(F1),
-            "linear_momentum": np.zeros((F1, 3)),
-            "angular_momentum": np.zeros((F1, 3)),
-            "max_penetration": np.zeros(F1),
-            "substeps": np.zeros(F1, dtype=np.int64),
-        }
-        times = np.zeros(F1)
-        track_t = [np.array([self.time])]
-        track_p = [self.S[None].copy()]
+        states = np.zeros((F1, N, 13))
+        counts = np.zeros((F1, N), dtype=np.int64)
+        sleeping = np.zeros((F1, N), dtype=np.bool_)
+        pen = np.zeros(F1)
+        nsub = np.zeros(F1, dtype=np.int64)
+        states[0] = self.S
+        counts[0] = self.ncount
+        sleeping[0] = self.sleep != 0
         frame_dt = 1.0 / float(fps)
-
-        def record(f: int, pen: float, n: int) -> None:
-            S = self.S
-            times[f] = self.time
-            out["position"][f] = S[:, 0:3]
-            out["orientation"][f] = S[:, 3:7]
-            out["velocity"][f] = S[:, 7:10]
-            out["angular_velocity"][f] = S[:, 10:13]
-            out["contact_count"][f] = self.ncount
-            out["sleeping"][f] = self.sleep != 0
-            d = self.diagnostics()
-            out["kinetic_energy"][f] = d["kinetic"]
-            out["potential_energy"][f] = d["potential"]
-            out["linear_momentum"][f] = d["linear"]
-            out["angular_momentum"][f] = d["angular"]
-            out["max_penetration"][f] = pen
-            out["substeps"][f] = n
-
-        record(0, 0.0, 0)
         t0 = self.time
-        for f in range(1, F1):
-            self._frame = f
-            n, dt = self.choose_substeps(frame_dt)
-            track, pen = self._advance(n, dt, record_track)
-            self.time = t0 + f * frame_dt
-            if record_track:
-                track_t.append(track_t[-1][-1] + dt * np.arange(1, n + 1))
-                track_t[-1][-1] = self.time
-                track_p.append(track)
-            record(f, pen, n)
-        track_obj = None
+        track = None
         if record_track:
-            track_obj = PoseTrack(np.concatenate(track_t), np.concatenate(track_p))
-        return RigidRun(times=times, names=list(self.names), track=track_obj, **out)
+            track_t = [np.array([t0])]
+            track_p = [self.S[None].copy()]
+            for f in range(1, F1):
+                self._frame = f
+                n, dt = self.choose_substeps(frame_dt)
+                poses, pen[f] = self._advance(n, dt, True)
+                self.time = t0 + f * frame_dt
+                tt = track_t[-1][-1] + dt * np.arange(1, n + 1)
+                tt[-1] = self.time
+                track_t.append(tt)
+                track_p.append(poses)
+                states[f], counts[f], sleeping[f], nsub[f] = self.S, self.ncount, self.sleep != 0, n
+            track = PoseTrack(np.concatenate(track_t), np.concatenate(track_p))
+        else:
+            c = self._carrs()
+            status = np.zeros(5)
+            f = 0
+            while f < n_frames:
+                k.run_frames(
+                    f,
+                    n_frames,
+                    frame_dt,
+                    self.max_dt,
+                    self._limit(),
+                    self.max_substeps_per_frame,
+                    self.gravity,
+                    self.prm,
+                    self.S,
+                    self.F,
+                    self.K,
+                    self.Ib,
+                    self.Ibinv,
+                    self.ext,
+                    self.sleep,
+                    self.sleep_t,
+                    self.poff,
+                    self.ppos,
+                    self.prad,
+                    self.gmeta,
+                    self.gdata,
+                    c.planes,
+                    c.fields,
+                    c.data,
+                    c.poses,
+                    self.R,
+                    self.Iw,
+                    self.im,
+                    self.ci,
+                    self.cf,
+                    self.ncount,
+                    self.pkey,
+                    self.pimp,
+                    self.warm,
+                    states,
+                    counts,
+                    sleeping,
+                    pen,
+                    nsub,
+                    status,
+                )
+                code = int(status[0])
+                f_done = int(status[1]) if code == k.STATUS_OK else int(status[1]) - 1
+                self.time = t0 + f_done * frame_dt
+                self._frame = int(status[1])
+                if code == k.STATUS_OK:
+                    break
+                if code == k.STATUS_OVERFLOW:
+                    self._ensure_capacity(2 * self._capacity)
+                    f = f_done
+                    continue
+                if code == k.STATUS_BUDGET:
+                    self._budget_error(int(status[4]), int(status[2]))
+                raise SimulationError(
+                    "rigid body state became NaN/inf (check forces, masses and inertia of this body)",
+                    solver="rigid",
+                    frame=int(status[1]),
+                    substep=int(status[3]),
+                    body=self.names[int(status[2])],
+                )
+            self.time = t0 + n_frames * frame_dt
+        d = self.diagnostics(states)
+        return RigidRun(
+            times=t0 + frame_dt * np.arange(F1),
+            names=list(self.names),
+            position=states[..., 0:3].copy(),
+            orientation=states[..., 3:7].copy(),
+            velocity=states[..., 7:10].copy(),
+            angular_velocity=states[..., 10:13].copy(),
+            contact_count=counts.astype(np.int32),
+            sleeping=sleeping,
+            kinetic_energy=d["kinetic"],
+            potential_energy=d["potential"],
+            linear_momentum=d["linear"],
+            angular_momentum=d["angular"],
+            max_penetration=pen,
+            substeps=nsub,
+            track=track,
+        )
