@@ -65,6 +65,10 @@ def _density_or_mass(volume: float, density: float | None, mass: float | None) -
 
 def mass_from_particles(points, masses) -> MassProperties:
     """The paper's particle sums: com = sum m r / M, I = sum m (|r|^2 1 - r r^T)."""
+    return MassProperties(*_particle_sums(points, masses))
+
+
+def _particle_sums(points, masses):
     x = np.asarray(points, dtype=np.float64)
     m = np.broadcast_to(np.asarray(masses, dtype=np.float64), x.shape[:1])
     if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] < 1:
@@ -76,13 +80,13 @@ def mass_from_particles(points, masses) -> MassProperties:
     r = x - com
     r2 = (r * r).sum(1)
     inertia = np.eye(3) * float((m * r2).sum()) - np.einsum("p,pi,pj->ij", m, r, r)
-    return MassProperties(M, com, inertia)
+    return M, com, inertia
 
 
 def mass_from_gaussians(means, covariances, masses) -> MassProperties:
     """Particle sums plus each Gaussian's own spread: a Gaussian of covariance Sigma has
     second moment m Sigma about its mean, so it adds m (tr(Sigma) 1 - Sigma)."""
-    base = mass_from_particles(means, masses)
+    M, com, inertia = _particle_sums(means, masses)
     cov = np.asarray(covariances, dtype=np.float64)
     x = np.asarray(means, dtype=np.float64)
     if cov.shape != (x.shape[0], 3, 3):
@@ -90,7 +94,7 @@ def mass_from_gaussians(means, covariances, masses) -> MassProperties:
     m = np.broadcast_to(np.asarray(masses, dtype=np.float64), x.shape[:1])
     tr = np.trace(cov, axis1=1, axis2=2)
     own = np.eye(3) * float((m * tr).sum()) - np.einsum("p,pij->ij", m, cov)
-    return MassProperties(base.mass, base.com, base.inertia + own)
+    return MassProperties(M, com, inertia + own)
 
 
 def mass_from_mesh(mesh, density: float | None = None, mass: float | None = None) -> MassProperties:
