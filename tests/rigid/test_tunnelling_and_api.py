@@ -1,0 +1,120 @@
+"""Anti-tunnelling substeps, error reporting, lockstep coupling and the PoseTrack hook."""
+
+import math
+
+import numpy as np
+import pytest
+from rigid_helpers import ground
+
+from solvers.colliders import PoseTrack
+from solvers.errors import ConfigError, SimulationError
+from solvers.rigid import Body, World
+
+
+def test_50_m_s_impact_on_the_ground_stays_outside():
+    w = World(colliders=ground())
+    w.add(Body.sphere(0.05, density=1000, position=(0, 0.5, 0), velocity=(0, -50, 0)))
+    # a 1 mm plate, slightly tilted, falling flat at 50 m/s
+    w.add(
+        Body.box(
+            (0.2, 0.0005, 0.2),
+            density=2000,
+            position=(1, 0.5, 0),
+            velocity=(0, -50, 0),
+            orientation=(math.cos(0.1), math.sin(0.1), 0, 0),
+        )
+    )
+    run = w.run(30, 60)
+    assert run.position[:, 0, 1].min() > 0.05 - 1e-3
+    assert run.position[-1, 1, 1] > 0.0
+    assert run.max_penetration.max() < 1e-3
+    assert run.substeps[1] > 1000  # the substep was cut for the 1 mm plate
+
+
+def test_50_m_s_ball_does_not_pass_a_1mm_plate():
+    w = World(gravity=(0, 0, 0))
+    w.add(Body.box((0.2, 0.0005, 0.2), mass=1, fixed=True, name="plate"))
+    w.add(
+        Body.sphere(0.02, mass=0.01, restitution=0.3, position=(0.05, 0.5, 0), velocity=(0, -50, 0))
+    )
+    run = w.run(6, 60)
+    assert run.position[:, 1, 1].min() > 0.0005 + 0.02 - 1e-3
+    assert run.velocity[-1, 1, 1] == pytest.approx(15.0, rel=1e-6)  # e = 0.3
+
+
+def test_nan_stops_the_run_with_frame_and_body():
+    w = World(colliders=ground())
+    w.add(Body.sphere(0.1, mass=1, position=(0, 1, 0), name="good"))
+    w.add(Body.sphere(0.1, mass=1, position=(2, 1, 0), name="bad"))
+    w.run(3, 60)
+    w.ext[1, 0] = np.nan  # a corrupted force (set_force refuses non-finite input)
+    with pytest.raises(SimulationError) as err:
+        w.run(5, 60)
+    assert err.value.body == "bad" and err.value.frame == 1
+    with pytest.raises(ConfigError, match="finite"):
+        w.set_force("bad", force=(np.inf, 0, 0))
+
+
+def test_substep_budget_is_reported():
+    w = World(colliders=ground(), max_substeps_per_frame=100)
+    w.add(
+        Body.box((0.1, 0.001, 0.1), mass=1, position=(0, 1, 0), velocity=(0, -30, 0), name="thin")
+    )
+    with pytest.raises(SimulationError, match="max_substeps_per_frame") as err:
+        w.run(2, 60)
+    assert err.value.body == "thin"
+
+
+def test_pose_track_matches_frames_and_samples_between_substeps():
+    w = World(colliders=ground())
+    w.add(Body.box((0.1, 0.1, 0.1), mass=1, position=(0, 0.5, 0), angular_velocity=(1, 2, 0)))
+    run = w.run(20, 60, record_track=True)
+    track = run.track
+    assert isinstance(track, PoseTrack) and track.n_bodies == 1
+    assert len(track.times) == 1 + run.substeps.sum()
+    for f in (0, 7, 20):
+        np.testing.assert_allclose(
+            track.sample(run.times[f])[0, 0:3], run.position[f, 0], atol=1e-12
+        )
+    mid = track.sample(0.5 * (track.times[5] + track.times[6]))
+    np.testing.assert_allclose(mid[0, 0:3], 0.5 * (track.poses[5, 0, 0:3] + track.poses[6, 0, 0:3]))
+    # the same run without the track gives the same frames
+    w2 = World(colliders=ground())
+    w2.add(Body.box((0.1, 0.1, 0.1), mass=1, position=(0, 0.5, 0), angular_velocity=(1, 2, 0)))
+    np.testing.assert_allclose(w2.run(20, 60).position, run.position, atol=1e-12)
+
+
+def test_lockstep_substeps_and_external_impulses():
+    w = World(gravity=(0, 0, 0))
+    w.add(Body.box((0.1, 0.2, 0.3), mass=2.0, name="b"))
+    dt = w.choose_substep(1 / 60)
+    for _ in range(10):
+        w.substep(dt)
+    # an impulse J at a point r off the COM: dv = J / m, dL = r x J
+    L0 = w.diagnostics()["angular"].copy()
+    w.apply_impulse("b", (0, 0, 1.0), point=(0.1, 0, 0))
+    np.testing.assert_allclose(w.state()[0, 7:10], [0, 0, 0.5])
+    dL = w.diagnostics()["angular"] - L0
+    np.testing.assert_allclose(dL, np.cross([0.1, 0, 0], [0, 0, 1.0]), atol=1e-12)
+    t0 = w.time
+    for _ in range(5):
+        w.substep(dt)
+    np.testing.assert_allclose(w.state()[0, 2], 0.5 * (w.time - t0), rtol=1e-12)
+    poses = w.poses()
+    assert poses.shape == (1, 13)
+    np.testing.assert_allclose(np.linalg.norm(poses[0, 3:7]), 1.0)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="max_dt"):
+        World(max_dt=0)
+    w = World()
+    with pytest.raises(ConfigError, match="no bodies"):
+        w.run(1, 60)
+    w.add(Body.sphere(0.1, mass=1))
+    with pytest.raises(ConfigError, match="no rigid body named"):
+        w.apply_impulse("nope", (1, 0, 0))
+    with pytest.raises(ConfigError, match="fps"):
+        w.run(1, 0)
+    with pytest.raises(ConfigError, match="orientation"):
+        Body.sphere(0.1, mass=1, orientation=(0, 0, 0, 0))
