@@ -17,6 +17,8 @@ import numpy as np
 from numba import njit, prange
 
 POLY6 = 315.0 / (64.0 * math.pi)
+# fast-math without nnan/ninf: NaN checks stay valid; only reassociation and contraction
+FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}
 SPIKY_GRAD = 45.0 / math.pi
 
 
@@ -75,10 +77,21 @@ def cell_of(x, lo, inv_cell, dims, cell):
 
 
 @njit(cache=True, nogil=True)
+def bbox(x):
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for i in range(x.shape[0]):
+        for d in range(3):
+            lo[d] = min(lo[d], x[i, d])
+            hi[d] = max(hi[d], x[i, d])
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
 def counting_sort(cell, n_cells, cell_start, order):
     """cell_start[c]..cell_start[c+1] is the range of cell c in `order` (stable)."""
     n = cell.shape[0]
-    cell_start[:] = 0
+    cell_start[: n_cells + 1] = 0
     for i in range(n):
         cell_start[cell[i] + 1] += 1
     for c in range(n_cells):
@@ -91,25 +104,24 @@ def counting_sort(cell, n_cells, cell_start, order):
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def gather_rows(src, order, dst):
+def gather_state(order, x, xs, v, ids, x_o, xs_o, v_o, ids_o):
+    """Reorder the particle state by `order` into the *_o buffers (one parallel region)."""
     for k in prange(order.shape[0]):
         i = order[k]
-        for d in range(src.shape[1]):
-            dst[k, d] = src[i, d]
+        for d in range(3):
+            x_o[k, d] = x[i, d]
+            xs_o[k, d] = xs[i, d]
+            v_o[k, d] = v[i, d]
+        ids_o[k] = ids[i]
 
 
-@njit(cache=True, nogil=True, parallel=True)
-def gather_vec(src, order, dst):
-    for k in prange(order.shape[0]):
-        dst[k] = src[order[k]]
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def build_neighbours(x, lo, inv_cell, dims, cell_start, h, nbr, nbr_count):
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def build_neighbours(x, lo, inv_cell, dims, cell_start, h, reach, nbr, nbr_count):
     """Neighbours within h into nbr[i, :cap]; returns the largest count (may exceed cap).
 
-    x must be sorted by cell. If the largest count exceeds the capacity the caller grows
-    `nbr` and calls again, so no neighbour is ever dropped.
+    x must be sorted by cell; `reach` cells are scanned on each side (cell size h / reach),
+    so the candidates fill a (2 reach + 1)^3 block of cells. If the largest count exceeds the
+    capacity the caller grows `nbr` and calls again, so no neighbour is ever dropped.
     """
     n = x.shape[0]
     cap = nbr.shape[1]
@@ -121,20 +133,18 @@ def build_neighbours(x, lo, inv_cell, dims, cell_start, h, nbr, nbr_count):
         ix = min(max(int((xi - lo[0]) * inv_cell), 0), nx - 1)
         iy = min(max(int((yi - lo[1]) * inv_cell), 0), ny - 1)
         iz = min(max(int((zi - lo[2]) * inv_cell), 0), nz - 1)
-        z0 = max(iz - 1, 0)
-        z1 = min(iz + 1, nz - 1)
+        z0 = max(iz - reach, 0)
+        z1 = min(iz + reach, nz - 1)
         cnt = 0
-        for ax in range(max(ix - 1, 0), min(ix + 2, nx)):
-            for ay in range(max(iy - 1, 0), min(iy + 2, ny)):
+        for ax in range(max(ix - reach, 0), min(ix + reach + 1, nx)):
+            for ay in range(max(iy - reach, 0), min(iy + reach + 1, ny)):
                 base = (ax * ny + ay) * nz
-                # the three cells along z are contiguous in the sorted order
+                # the cells along z are contiguous in the sorted order
                 for j in range(cell_start[base + z0], cell_start[base + z1 + 1]):
-                    if j == i:
-                        continue
                     dx = xi - x[j, 0]
                     dy = yi - x[j, 1]
                     dz = zi - x[j, 2]
-                    if dx * dx + dy * dy + dz * dz < h2:
+                    if dx * dx + dy * dy + dz * dz < h2 and j != i:
                         if cnt < cap:
                             nbr[i, cnt] = j
                         cnt += 1
@@ -201,16 +211,19 @@ def wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h):
 # ----------------------------------------------------------------------------------------
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
 def compute_lambda(x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi, walls, tab, dtab):
     """lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps); also stores rho_i (walls included)."""
     n = x.shape[0]
-    w0 = poly6(0.0, h)
-    fac = mass / rho0
+    h2 = h * h
+    k6 = mass * POLY6 / (h2 * h2 * h2 * h2 * h)  # m * poly6 = k6 * (h^2 - r^2)^3
+    ks = mass / rho0 * SPIKY_GRAD / (h2 * h2 * h2)  # (m / rho0) |grad W| = ks * (h - r)^2
+    w0 = k6 * h2 * h2 * h2
+    inv_rho0 = 1.0 / rho0
     rcoin = 1e-9 * h
     for i in prange(n):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        dens = mass * w0
+        dens = w0
         gx = 0.0
         gy = 0.0
         gz = 0.0
@@ -221,41 +234,66 @@ def compute_lambda(x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi,
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
-            dens += mass * poly6(r2, h)
+            if r2 >= h2:
+                continue
+            t = h2 - r2
+            dens += k6 * t * t * t
             r = math.sqrt(r2)
-            c = fac * spiky_grad_coeff(r, h)
-            if r > rcoin:
-                ux, uy, uz = dx / r, dy / r, dz / r
-            else:
-                ux = pair_dir(ids[i], ids[j], 0)
-                uy = pair_dir(ids[i], ids[j], 1)
-                uz = pair_dir(ids[i], ids[j], 2)
-            # grad_j C_i = +c u (pointing from i to j is -u); grad_i C_i = -sum_j c u
-            gx -= c * ux
-            gy -= c * uy
-            gz -= c * uz
+            u = h - r
+            c = ks * u * u
             sum_g2 += c * c
+            if r > rcoin:
+                c /= r
+                # grad_i C_i = -sum_j c r_hat_ij; grad_j C_i = +c r_hat_ij
+                gx -= c * dx
+                gy -= c * dy
+                gz -= c * dz
+            else:
+                gx -= c * pair_dir(ids[i], ids[j], 0)
+                gy -= c * pair_dir(ids[i], ids[j], 1)
+                gz -= c * pair_dir(ids[i], ids[j], 2)
         wd, wx, wy, wz = wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h)
         dens += wd
-        gx += wx / rho0
-        gy += wy / rho0
-        gz += wz / rho0
+        gx += wx * inv_rho0
+        gy += wy * inv_rho0
+        gz += wz * inv_rho0
         rho[i] = dens
-        C = dens / rho0 - 1.0
+        C = dens * inv_rho0 - 1.0
         if C < 0.0:
             C = 0.0
         lam[i] = -C / (sum_g2 + gx * gx + gy * gy + gz * gz + eps)
 
 
-@njit(cache=True, nogil=True, parallel=True)
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
 def compute_delta(
-    x, ids, nbr, nbr_count, lam, h, mass, rho0, k_corr, n_corr, w_dq, dp, lo, hi, walls, tab, dtab
+    x,
+    ids,
+    nbr,
+    nbr_count,
+    lam,
+    h,
+    mass,
+    rho0,
+    k_corr,
+    n_corr,
+    w_dq,
+    x_out,
+    lo,
+    hi,
+    walls,
+    tab,
+    dtab,
+    clo,
+    chi,
 ):
-    """dp_i = (m / rho0) sum_j (lambda_i + lambda_j + s_corr) grad W_ij + lambda_i grad_i C_wall."""
+    """x_out_i = clamp(x_i + dp_i) with dp_i = (m/rho0) sum_j (lambda_i + lambda_j + s_corr) grad W_ij
+    + lambda_i grad_i C_wall (Jacobi: every dp_i reads the same x, so x_out is another buffer)."""
     n = x.shape[0]
-    fac = mass / rho0
+    h2 = h * h
+    ks = mass / rho0 * SPIKY_GRAD / (h2 * h2 * h2)
+    k6 = POLY6 / (h2 * h2 * h2 * h2 * h) / w_dq  # poly6 / W(dq) = k6 * (h^2 - r^2)^3
+    inv_rho0 = 1.0 / rho0
     rcoin = 1e-9 * h
-    inv_wdq = 1.0 / w_dq
     for i in prange(n):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         li = lam[i]
@@ -268,42 +306,37 @@ def compute_delta(
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
             r2 = dx * dx + dy * dy + dz * dz
-            r = math.sqrt(r2)
+            if r2 >= h2:
+                continue
             s = li + lam[j]
             if k_corr != 0.0:
-                q = poly6(r2, h) * inv_wdq
-                s -= k_corr * q**n_corr
-            c = s * fac * spiky_grad_coeff(r, h)
+                t = h2 - r2
+                q = k6 * t * t * t
+                if n_corr == 4:
+                    q2 = q * q
+                    s -= k_corr * q2 * q2
+                else:
+                    s -= k_corr * q**n_corr
+            r = math.sqrt(r2)
+            u = h - r
+            c = s * ks * u * u
             if r > rcoin:
-                sx -= c * dx / r
-                sy -= c * dy / r
-                sz -= c * dz / r
+                c /= r
+                sx -= c * dx
+                sy -= c * dy
+                sz -= c * dz
             else:
                 sx -= c * pair_dir(ids[i], ids[j], 0)
                 sy -= c * pair_dir(ids[i], ids[j], 1)
                 sz -= c * pair_dir(ids[i], ids[j], 2)
         if li != 0.0:
             _, wx, wy, wz = wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h)
-            sx += li * wx / rho0
-            sy += li * wy / rho0
-            sz += li * wz / rho0
-        dp[i, 0] = sx
-        dp[i, 1] = sy
-        dp[i, 2] = sz
-
-
-@njit(cache=True, nogil=True, parallel=True)
-def apply_delta_clamp(xs, dp, lo, hi):
-    """x* += dp, then clamp into the domain [lo, hi] (already shrunk by the particle radius)."""
-    n = xs.shape[0]
-    for i in prange(n):
-        for d in range(3):
-            v = xs[i, d] + dp[i, d]
-            if v < lo[d]:
-                v = lo[d]
-            elif v > hi[d]:
-                v = hi[d]
-            xs[i, d] = v
+            sx += li * wx * inv_rho0
+            sy += li * wy * inv_rho0
+            sz += li * wz * inv_rho0
+        x_out[i, 0] = min(max(xi + sx, clo[0]), chi[0])
+        x_out[i, 1] = min(max(yi + sy, clo[1]), chi[1])
+        x_out[i, 2] = min(max(zi + sz, clo[2]), chi[2])
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -19,6 +19,10 @@ from solvers.pbd import kernels as K
 from solvers.pbd.options import Diagnostics, Domain, FluidEffects, FluidMaterial, Preset, get_preset
 from solvers.pbd.sources import Emitter, EmitterState, FluidVolume
 
+# grid cells are h / CELL_REACH wide: a 5x5x5 scan of h/2 cells tests ~40% fewer candidates
+# than a 3x3x3 scan of h cells
+CELL_REACH = 2
+
 
 @dataclass(frozen=True)
 class Plan:
@@ -177,15 +181,31 @@ class PBFSolver:
             speeds.append(s.speed)
         allp = np.concatenate(pts)
         lo, hi = allp.min(0), allp.max(0)
-        ext = float((hi - lo).max())
-        if self.user_domain is not None:
-            ext = max(
-                ext, float(np.max(np.array(self.user_domain.hi) - np.array(self.user_domain.lo)))
+        for st in states:
+            lo = np.minimum(lo, np.array(st.em.center) - st.em.radius)
+            hi = np.maximum(hi, np.array(st.em.center) + st.em.radius)
+        g = float(np.linalg.norm(self.gravity))
+        push = self.effects.flow + self.effects.turbulence + 3.0 * self.effects.noise
+        # the drop available to gravity: down to the domain's far side along g (or free fall)
+        if self.user_domain is not None and g > 0:
+            ghat = self.gravity / g
+            corners = (
+                np.array(np.meshgrid(*zip(self.user_domain.lo, self.user_domain.hi)))
+                .reshape(3, -1)
+                .T
             )
-        acc = float(np.linalg.norm(self.gravity)) + self.effects.flow + self.effects.turbulence
-        # ballistic speed bound: initial speed plus a fall across the whole extent
-        u = max(speeds) + math.sqrt(2.0 * acc * ext) + acc * 0.0
-        reach = u * duration + 0.5 * acc * duration**2 if self.user_domain is None else u * duration
+            drop = max(0.0, float((corners @ ghat).max() - (allp @ ghat).min()))
+        else:
+            drop = math.inf
+        v0 = max(speeds)
+        T = duration
+        # a particle can never outrun free motion (v0 T + a T^2 / 2), nor, inside a closed domain,
+        # the speed of a full drop plus what the pushing effects add (energy bound)
+        free = v0 * T + 0.5 * (g + push) * T * T
+        bounded = (
+            (v0 + math.sqrt(2.0 * g * drop) + push * T) * T if math.isfinite(drop) else math.inf
+        )
+        reach = min(free, bounded)
         pad = 2.0 * self.preset.h
         reach = reach + pad
         dom = Domain(tuple(lo - reach), tuple(hi + reach))
@@ -214,6 +234,7 @@ class PBFSolver:
             window = max(0.0, min(s.em.stop, duration) - s.em.start)
             n_emit += int(min(s.em.budget, math.ceil(s.rate * window) + s.m + 1))
         n_max = len(p0) + n_emit
+        self._p0, self._v0, self._states = p0, v0, states
         if n_max == 0:
             plan = Plan(
                 0, 0, Domain((0, 0, 0), (1, 1, 1)), (0, 0, 0), d, h, 0.0, 0, pr.iterations, 0
@@ -242,7 +263,7 @@ class PBFSolver:
                     f"PBFSolver {self.name!r}: initial particle {bad} at {p0[bad]} lies outside the domain {dom};"
                     " enlarge the domain or move the fluid volume"
                 )
-        dims = tuple(int(max(1, math.ceil(float(e) / h))) for e in (hi - lo))
+        dims = tuple(int(max(1, math.ceil(float(e) / (h / CELL_REACH)))) for e in (hi - lo))
         n_cells = dims[0] * dims[1] * dims[2]
         if n_cells > pr.max_cells:
             raise InfeasibleSceneError(
@@ -303,15 +324,15 @@ class PBFSolver:
         self.nbr_count = np.zeros(cap, np.int32)
         self.omega = np.zeros((cap, 3), f8) if self.material.vorticity > 0 else np.zeros((1, 3), f8)
         dims = plan.grid_dims
-        self.n_cells = dims[0] * dims[1] * dims[2]
-        self.cell_start = np.zeros(self.n_cells + 1, np.int64)
+        self.n_cells = 0
+        self.cell_start = np.zeros(1, np.int64)
         self.dims = np.array(dims, np.int64)
         self.lo = np.array(plan.domain.lo, f8)
         self.hi = np.array(plan.domain.hi, f8)
         r = self.preset.particle_radius
         self.lo_c = self.lo + r
         self.hi_c = self.hi - r
-        self.inv_cell = 1.0 / plan.h
+        self.inv_cell = CELL_REACH / plan.h
         n0 = plan.n_initial
         self.x[:n0] = self._p0
         self.v[:n0] = self._v0
@@ -323,7 +344,12 @@ class PBFSolver:
         self.k_corr = self.material.tensile_k / S
         self.w_dq = K.poly6((self.material.tensile_dq * plan.h) ** 2, plan.h)
         self.wall_tab, self.wall_dtab = K.wall_table(plan.spacing, plan.h, self.mass, 64)
-        self.walls = np.ones(6, np.int64) if self.user_domain is not None else np.zeros(6, np.int64)
+        # a face of the planned domain is a solid wall only where it is the user's domain face
+        self.walls = np.zeros(6, np.int64)
+        if self.user_domain is not None:
+            for d in range(3):
+                self.walls[2 * d] = self.lo[d] == self.user_domain.lo[d]
+                self.walls[2 * d + 1] = self.hi[d] == self.user_domain.hi[d]
         self.noise_rng = np.random.default_rng(self.effects.noise_seed)
         self._allocated = True
         self._have_neighbours = False
@@ -369,13 +395,26 @@ class PBFSolver:
 
     def _neighbours(self, n: int) -> None:
         """Bin x* into cells, reorder every particle array by cell, build neighbour lists."""
-        K.cell_of(self.xs[:n], self.lo, self.inv_cell, self.dims, self.cell[:n])
+        # the grid covers the particles' bounding box now (never more than the planned domain)
+        glo, ghi = K.bbox(self.xs[:n])
+        self.glo = glo
+        self.gdims = np.floor((ghi - glo) * self.inv_cell).astype(np.int64) + 1
+        self.n_cells = int(np.prod(self.gdims))
+        if self.n_cells + 1 > len(self.cell_start):
+            self.cell_start = np.zeros(int(self.n_cells * 1.5) + 1, np.int64)
+        K.cell_of(self.xs[:n], self.glo, self.inv_cell, self.gdims, self.cell[:n])
         K.counting_sort(self.cell[:n], self.n_cells, self.cell_start, self.order[:n])
-        o = self.order[:n]
-        K.gather_rows(self.x[:n], o, self.b1[:n])
-        K.gather_rows(self.xs[:n], o, self.b2[:n])
-        K.gather_rows(self.v[:n], o, self.b3[:n])
-        K.gather_vec(self.ids[:n], o, self.ids_b[:n])
+        K.gather_state(
+            self.order[:n],
+            self.x[:n],
+            self.xs[:n],
+            self.v[:n],
+            self.ids[:n],
+            self.b1[:n],
+            self.b2[:n],
+            self.b3[:n],
+            self.ids_b[:n],
+        )
         self.x, self.b1 = self.b1, self.x
         self.xs, self.b2 = self.b2, self.xs
         self.v, self.b3 = self.b3, self.v
@@ -383,11 +422,12 @@ class PBFSolver:
         while True:
             worst = K.build_neighbours(
                 self.xs[:n],
-                self.lo,
+                self.glo,
                 self.inv_cell,
-                self.dims,
+                self.gdims,
                 self.cell_start,
                 self._plan.h,
+                CELL_REACH,
                 self.nbr[:n],
                 self.nbr_count[:n],
             )
@@ -478,10 +518,12 @@ class PBFSolver:
                 self.k_corr,
                 mat.tensile_n,
                 self.w_dq,
-                self.b1,
+                self.b1[:n],
                 *self._wall_args,
+                self.lo_c,
+                self.hi_c,
             )
-            K.apply_delta_clamp(self.xs[:n], self.b1[:n], self.lo_c, self.hi_c)
+            self.xs, self.b1 = self.b1, self.xs
             if self._contact is not None:
                 self._contact.project(self.xs[:n])
         K.update_velocity(
