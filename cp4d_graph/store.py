@@ -140,10 +140,10 @@ def write_group(
     ds = dataset.copy()
     for var in ds.variables.values():
         var.encoding = {}
+    ds.attrs["cp4d"] = to_jsonable(provenance)  # written with the group's metadata
     _quiet()
     delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
     delayed.compute(scheduler="synchronous")
-    zarr.open_group(group, mode="r+").attrs.update({"cp4d": to_jsonable(provenance)})
     if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
         os.rename(files_dir, group / FILES_DIR)
     zarr.consolidate_metadata(group)
