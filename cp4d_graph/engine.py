@@ -8,9 +8,9 @@ only small :class:`TaskResult` records; data flows through the store.
 
 from __future__ import annotations
 
-import resource
 import socket
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterable, Mapping, Sequence
@@ -80,6 +80,36 @@ def error_record(exc: BaseException, node: str) -> dict[str, Any]:
     return rec
 
 
+class RssSampler:
+    """The process's peak resident memory while a node runs (sampled every 10 ms).
+
+    Process-wide: with several Dask threads in one process it includes their nodes
+    too, so it is an upper bound; with one thread per process it is the node's peak.
+    """
+
+    def __init__(self, interval_s: float = 0.01) -> None:
+        import psutil
+
+        self._proc = psutil.Process()
+        self.interval_s = interval_s
+        self.before = self.peak = self._proc.memory_info().rss
+        self._stop = threading.Event()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self.peak = max(self.peak, self._proc.memory_info().rss)
+
+    def __enter__(self) -> RssSampler:
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._proc.memory_info().rss)
+
+
 def seed_of(key: str) -> int:
     """A 63-bit seed derived from a key (the only randomness a node may use)."""
     return int(key[:16], 16) & ((1 << 63) - 1)
@@ -135,7 +165,8 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
         try:
             apply_numba_threads(spec.numba_threads)
             t0 = time.perf_counter()
-            out = spec.node(ctx, **inputs, **spec.params)
+            with RssSampler() as rss:
+                out = spec.node(ctx, **inputs, **spec.params)
             art = out if isinstance(out, Artifact) else Artifact(out)
             ds = art.dataset()
             wall = time.perf_counter() - t0
@@ -153,7 +184,8 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
                 "inputs": {a: {"node": s.node.name, "key": s.key} for a, s in spec.inputs.items()},
                 "libs": spec.parts["libs"],
                 "wall_time_s": wall,
-                "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                "rss_before_bytes": rss.before,
+                "peak_rss_bytes": rss.peak,
                 "host": socket.gethostname(),
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "numba_threads": spec.numba_threads,

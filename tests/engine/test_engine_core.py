@@ -316,3 +316,15 @@ def test_bad_scene_names_are_refused(tmp_path):
             tmp_path / "store",
             progress=False,
         )
+
+
+def test_peak_memory_of_a_node_is_recorded(tmp_path):
+    from tests.engine.toy_pipeline import MEMORY_PIPELINE
+
+    store = ArtifactStore(tmp_path / "store")
+    report = build(
+        MEMORY_PIPELINE, [Scene("m", {"mib": 200}, tmp_path)], store, threads=1, progress=False
+    )
+    prov = store.attrs("hog", report.records["m"]["stages"]["hog"]["key"])["cp4d"]
+    grew = prov["peak_rss_bytes"] - prov["rss_before_bytes"]
+    assert 150 * 2**20 < grew < 400 * 2**20  # the node touched 200 MiB for ~0.1 s

@@ -77,3 +77,14 @@ def checksum(ctx: NodeContext, *, table) -> xr.Dataset:
 
 
 FILE_PIPELINE = Pipeline("toy-file", [checksum])
+
+
+@node("hog", version="1", params=["mib"])
+def hog(ctx: NodeContext, *, mib: int) -> xr.Dataset:
+    """Touches ``mib`` MiB for a moment, then returns a scalar."""
+    block = np.ones(mib * 2**20 // 8)
+    time.sleep(0.1)
+    return xr.Dataset({"sum": ((), float(block.sum()))})
+
+
+MEMORY_PIPELINE = Pipeline("toy-memory", [hog])
