@@ -1,3 +1,9 @@
+import os
+
+# Torch and Numba both run OpenMP thread pools; on a shared, oversubscribed machine their
+# spin-waiting threads slow small-tensor work by 5x or more. Must be set before either starts.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import numpy as np
 import pytest
 

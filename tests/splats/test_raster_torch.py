@@ -76,7 +76,7 @@ def test_memory_is_tiled_not_n_by_h_by_w(scene):
     K = np.array([150.0, 150.0, 63.5, 63.5])
     st = {}
     args = [T(m, True), T(s, True), T(q, True), T(o, True), T(c, True)]
-    rgb, _, _ = rasterize_torch(*args, np.eye(4), K, 128, 128, checkpoint=True, stats=st)
+    rgb, _, _ = rasterize_torch(*args, np.eye(4), K, 128, 128, stats=st)
     rgb.sum().backward()
     assert st["n_visible"] > 10_000
     assert st["max_tile_elements"] <= 16 * 16 * 20_000
@@ -106,6 +106,19 @@ def test_one_view_cannot_separate_S_from_depth():
     P = np.array([0.1, -0.05, 3.0])
     lam = 0.9
     np.testing.assert_allclose(image(1.2, P), image(lam * 1.2, eye + lam * (P - eye)), atol=1e-10)
+
+
+def test_checkpointed_tiles_give_the_same_gradients(scene):
+    m, s, q, o, c = scene(300, seed=4)
+    K = np.array([40.0, 40.0, 15.5, 15.5])
+    grads = []
+    for ck in (False, True):
+        args = [T(m, True), T(s, True), T(q, True), T(o, True), T(c, True)]
+        rgb, alpha, depth = rasterize_torch(*args, np.eye(4), K, 32, 32, tile=8, checkpoint=ck)
+        (rgb.sum() + alpha.sum() + 0.1 * depth.sum()).backward()
+        grads.append([a.grad for a in args])
+    for g0, g1 in zip(*grads):
+        torch.testing.assert_close(g0, g1, rtol=1e-10, atol=1e-12)
 
 
 def test_optimising_S_and_P_recovers_a_known_similarity():
