@@ -66,7 +66,7 @@ def _sym_eig3(A, Q, w):
     for _sweep in range(12):
         off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
         scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
-        if off <= 1e-30 * scale or off == 0.0:
+        if off <= 1e-26 * scale:
             break
         for pq in range(3):
             if pq == 0:
@@ -103,33 +103,40 @@ def _sym_eig3(A, Q, w):
         w[i] = A[i, i]
 
 
+def svd_workspace() -> np.ndarray:
+    """Scratch for svd3 (allocate once per thread / chunk, not per particle)."""
+    return np.empty((3, 3, 3))
+
+
 @njit(cache=True, nogil=True)
-def svd3(F, U, sig, V):
+def svd3(F, U, sig, V, work):
     """Rotation-variant SVD F = U diag(sig) V^T with det U = det V = +1.
 
     sig is sorted descending; sig[2] carries the sign of det F (an inverted element has
-    sig[2] < 0), as MPM return mappings expect.
+    sig[2] < 0), as MPM return mappings expect. work: svd_workspace() scratch.
     """
-    A = np.empty((3, 3))
+    A = work[0]
+    Q = work[1]
+    fv = work[2]
     for i in range(3):
         for j in range(3):
             s = 0.0
             for k in range(3):
                 s += F[k, i] * F[k, j]
             A[i, j] = s
-    w = np.empty(3)
-    Q = np.empty((3, 3))
-    _sym_eig3(A, Q, w)
+    _sym_eig3(A, Q, sig)
     # sort eigenpairs descending
-    order = np.empty(3, dtype=np.int64)
-    order[0], order[1], order[2] = 0, 1, 2
-    for a in range(3):
-        for b in range(a + 1, 3):
-            if w[order[b]] > w[order[a]]:
-                order[a], order[b] = order[b], order[a]
-    for j in range(3):
-        for i in range(3):
-            V[i, j] = Q[i, order[j]]
+    o0, o1, o2 = 0, 1, 2
+    if sig[o1] > sig[o0]:
+        o0, o1 = o1, o0
+    if sig[o2] > sig[o0]:
+        o0, o2 = o2, o0
+    if sig[o2] > sig[o1]:
+        o1, o2 = o2, o1
+    for i in range(3):
+        V[i, 0] = Q[i, o0]
+        V[i, 1] = Q[i, o1]
+        V[i, 2] = Q[i, o2]
     # det V = +1
     detV = (
         V[0, 0] * (V[1, 1] * V[2, 2] - V[1, 2] * V[2, 1])
@@ -140,7 +147,6 @@ def svd3(F, U, sig, V):
         for i in range(3):
             V[i, 2] = -V[i, 2]
     # u_j = F v_j / |F v_j| for j = 0, 1 (Gram-Schmidt), u_2 = u_0 x u_1
-    fv = np.empty((3, 3))
     for j in range(3):
         for i in range(3):
             fv[i, j] = F[i, 0] * V[0, j] + F[i, 1] * V[1, j] + F[i, 2] * V[2, j]

@@ -230,7 +230,7 @@ def grid_update_box(grid, dt, gx, gy, gz, bound):
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt):
+def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work):
     """F_trial = (I + dt C) F, return mapping, Kirchhoff stress of the new F_E."""
     row = mat[p]
     model = int(mp[row, cm.COL_ELASTIC])
@@ -243,7 +243,7 @@ def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt):
             for k in range(3):
                 s += ((1.0 if i == k else 0.0) + dt * C[p, i, k]) * F[p, k, j]
             Ft[i, j] = s
-    cm.svd3(Ft, U, sig, V)
+    cm.svd3(Ft, U, sig, V, work)
     plastic = int(mp[row, cm.COL_PLASTIC])
     mu = mp[row, cm.COL_MU]
     lam = mp[row, cm.COL_LAM]
@@ -290,6 +290,7 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
         V = np.empty((3, 3))
         tt = np.empty((3, 3))
         sig = np.empty(3)
+        work = np.empty((3, 3, 3))
         vm = 0.0
         bad = -1
         for p in range(lo, hi):
@@ -338,7 +339,7 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
             x[p, 0] += dt * v[p, 0]
             x[p, 1] += dt * v[p, 1]
             x[p, 2] += dt * v[p, 2]
-            _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt)
+            _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
             sp = v0 * v0 + v1 * v1 + v2 * v2
             if sp > vm:
                 vm = sp
@@ -371,6 +372,7 @@ def stress_from_state(F, tau, Jp, mat, mp):
     tt = np.empty((3, 3))
     sig = np.empty(3)
     Fp = np.empty((3, 3))
+    work = np.empty((3, 3, 3))
     for p in range(F.shape[0]):
         row = mat[p]
         model = int(mp[row, cm.COL_ELASTIC])
@@ -379,7 +381,7 @@ def stress_from_state(F, tau, Jp, mat, mp):
         for i in range(3):
             for j in range(3):
                 Fp[i, j] = F[p, i, j]
-        cm.svd3(Fp, U, sig, V)
+        cm.svd3(Fp, U, sig, V, work)
         mu = mp[row, cm.COL_MU]
         lam = mp[row, cm.COL_LAM]
         if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
@@ -400,6 +402,7 @@ def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
     V = np.empty((3, 3))
     sig = np.empty(3)
     Fp = np.empty((3, 3))
+    work = np.empty((3, 3, 3))
     ke = pe = ee = px = py = pz = 0.0
     jmin = np.inf
     jmax = -np.inf
@@ -419,7 +422,7 @@ def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
             for i in range(3):
                 for j in range(3):
                     Fp[i, j] = F[p, i, j]
-            cm.svd3(Fp, U, sig, V)
+            cm.svd3(Fp, U, sig, V, work)
             J = sig[0] * sig[1] * sig[2]
             mu = mp[row, cm.COL_MU]
             lam = mp[row, cm.COL_LAM]

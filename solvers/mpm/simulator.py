@@ -167,7 +167,8 @@ class MPMSimulator:
     grid must cover (s). dtype: float64 (default) or float32 (state arrays; the speed
     benchmark uses float32 like Taichi). dx / bounds: override the planned dx / cut the
     domain to a box (lo, hi). on_collider_overlap: "error" (default) or "remove" particles
-    that start inside a collider.
+    that start inside a collider. domain: an exact grid (Domain) instead of the planned one
+    (benchmarks); particles outside it are an error.
     """
 
     def __init__(
@@ -184,6 +185,7 @@ class MPMSimulator:
         pose_track: PoseTrack | None = None,
         moving: Sequence[int] = (),
         on_collider_overlap: str = "error",
+        domain: Domain | None = None,
     ) -> None:
         self.objects = list(objects)
         names = [o.name for o in self.objects]
@@ -213,6 +215,7 @@ class MPMSimulator:
                 f"on_collider_overlap={on_collider_overlap!r} must be 'error' or 'remove'"
             )
         self.on_collider_overlap = on_collider_overlap
+        self.domain_override = domain
         self._plan: Plan | None = None
         self.time = 0.0
         self.frame = 0
@@ -296,7 +299,20 @@ class MPMSimulator:
                 if limits is None
                 else (np.maximum(limits[0], blo), np.minimum(limits[1], bhi))
             )
-        domain = plan_domain(boxes, obj_vels, self.gravity, self.duration, dx, p.bound, limits)
+        if self.domain_override is not None:
+            domain = self.domain_override
+            dx = domain.dx
+            lo = domain.origin + 0.5 * dx
+            hi = domain.upper - 1.5 * dx
+            out = np.nonzero(~np.all((x >= lo) & (x < hi), axis=1))[0]
+            if len(out):
+                raise ConfigError(
+                    f"object {self._object_of(int(out[0]), slices)!r}: {len(out)} particles lie outside the "
+                    f"given domain {domain.origin.tolist()} .. {domain.upper.tolist()} (first at "
+                    f"{x[out[0]].round(4).tolist()}); enlarge the domain or leave domain=None to plan it"
+                )
+        else:
+            domain = plan_domain(boxes, obj_vels, self.gravity, self.duration, dx, p.bound, limits)
         if domain.n_nodes > p.max_grid_nodes:
             raise InfeasibleSceneError(
                 f"the MPM grid for objects {[o.name for o in self.objects]} needs {domain.n_nodes:,} nodes "
