@@ -484,6 +484,10 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         cf[c, C_BNC] = 1.0 if bouncing else 0.0
         if bouncing:
             tgt = max(tgt, -cf[c, C_E] * vn)
+            # time of impact within the substep: the body meets the surface at phi / |vn| and
+            # leaves at e |vn|; the velocity jump alone would move it (1 + e) phi too far out
+            # (or, from an overlap, too little), so the split pass moves it by -(1 + e) phi
+            cf[c, C_PTGT] = -(1.0 + cf[c, C_E]) * phi / dt
         cf[c, C_TGT] = tgt
         vtx = vx - vn * nx
         vty = vy - vn * ny
@@ -648,7 +652,8 @@ def solve_push(PV, im, Iw, ci, cf, nc, prm, grav):
     for _ in range(iters):
         worst = 0.0
         for c in range(nc):
-            if cf[c, C_PTGT] <= 0.0 and cf[c, C_JP] == 0.0:
+            bnc = cf[c, C_BNC] != 0.0
+            if cf[c, C_PTGT] <= 0.0 and cf[c, C_JP] == 0.0 and not bnc:
                 continue
             a = ci[c, 0]
             b = ci[c, 1]
@@ -658,7 +663,9 @@ def solve_push(PV, im, Iw, ci, cf, nc, prm, grav):
             if b < 0:  # _relvel subtracts the collider's velocity; pseudo-velocities have none
                 vn += cf[c, C_VC] * nx + cf[c, C_VC + 1] * ny + cf[c, C_VC + 2] * nz
             jo = cf[c, C_JP]
-            jp = max(jo + cf[c, C_KN] * (cf[c, C_PTGT] - vn), 0.0)
+            jp = jo + cf[c, C_KN] * (cf[c, C_PTGT] - vn)
+            if not bnc:
+                jp = max(jp, 0.0)
             cf[c, C_JP] = jp
             if jp != jo:
                 _impulse(PV, im, Iw, ci, cf, c, C_N, jp - jo)

@@ -17,7 +17,7 @@ def ground(friction: float = 0.5, restitution: float = 0.0, normal=(0.0, 1.0, 0.
 
 def apexes(y: np.ndarray, floor: float = 0.02) -> list[float]:
     """Local maxima of a height series after the first contact."""
-    first = int(np.argmax(y < 0.005))
+    first = next(i for i in range(1, len(y) - 1) if y[i] <= y[i - 1] and y[i] < y[i + 1])
     return [
         float(y[i])
         for i in range(max(first, 1), len(y) - 1)
