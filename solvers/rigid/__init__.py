@@ -17,13 +17,24 @@ Bodies: Body.sphere/box/cylinder/capsule (closed-form mass properties), Body.fro
 (exact volume integrals, grid SDF), Body.from_particles / Body.from_gaussians (the paper's
 particle sums, convex-hull shape), Body.from_mass_properties. Lockstep coupling:
 World.choose_substep, World.substep, World.apply_impulse, World.set_force, World.state;
-one-way coupling: World.run(..., record_track=True).track is a solvers.colliders.PoseTrack.
+one-way coupling: World.run(..., record_track=True).track is a solvers.colliders.PoseTrack,
+and World.export_colliders(colliders, spacing) adds each body's SDF to a Colliders set so
+that the PoseTrack rows pose them (Colliders.set_poses).
 """
 
-from solvers.rigid.bodies import Body, Shape, box_shape, capsule_shape, cylinder_shape, sphere_shape
+from solvers.rigid.bodies import (
+    Body,
+    Shape,
+    body_sdf_grid,
+    box_shape,
+    capsule_shape,
+    cylinder_shape,
+    sphere_shape,
+)
 from solvers.rigid.mass import (
     MassProperties,
     agreement,
+    gaussian_covariances,
     mass_box,
     mass_capsule,
     mass_cylinder,
@@ -41,6 +52,8 @@ __all__ = [
     "Shape",
     "World",
     "agreement",
+    "body_sdf_grid",
+    "gaussian_covariances",
     "box_shape",
     "capsule_shape",
     "cylinder_shape",

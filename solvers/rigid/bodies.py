@@ -306,6 +306,29 @@ class Body:
         return replace(self, **kw)
 
 
+def body_sdf_grid(body: Body, spacing: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The body's SDF sampled in its COM frame, (phi, origin, spacing), for
+    Colliders.add_sdf: MPM and PBD then see the same shape the rigid narrow phase uses, and a
+    PoseTrack row (COM position, orientation) poses it directly."""
+    from solvers import colliders as col
+
+    sh = body.shape
+    if sh.kind == SPHERE:
+        return col.sdf_sphere(sh.params[0], spacing)
+    if sh.kind == BOX:
+        return col.sdf_box(sh.params[:3], spacing)
+    if sh.kind == CYLINDER:
+        return col.sdf_cylinder(sh.params[0], 2 * sh.params[1], spacing)
+    if sh.kind == CAPSULE:
+        return col.sdf_capsule(sh.params[0], 2 * sh.params[1], spacing)
+    phi, origin, h = sh.grid
+    if abs(h - spacing) > 1e-12 * h:
+        raise ConfigError(
+            f"body {body.name!r} is a grid SDF with spacing {h}; ask for that spacing or rebuild it"
+        )
+    return phi, origin, h
+
+
 def _hull(points: np.ndarray):
     import trimesh
 

@@ -97,6 +97,28 @@ def mass_from_gaussians(means, covariances, masses) -> MassProperties:
     return MassProperties(M, com, inertia + own)
 
 
+def gaussian_covariances(scales, rotations) -> np.ndarray:
+    """Covariances R diag(s^2) R^T of 3D Gaussian splats from scales (P, 3) and unit
+    quaternions (P, 4, wxyz), the usual splat parameters."""
+    s = np.asarray(scales, dtype=np.float64)
+    q = np.asarray(rotations, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 3 or q.shape != (s.shape[0], 4):
+        raise ConfigError(
+            f"scales must be (P, 3) and rotations (P, 4); got {s.shape} and {q.shape}"
+        )
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        1,
+    )
+    return np.einsum("pij,pj,pkj->pik", R, s * s, R)
+
+
 def mass_from_mesh(mesh, density: float | None = None, mass: float | None = None) -> MassProperties:
     """Exact volume integrals of a watertight trimesh.Trimesh (trimesh.mass_properties)."""
     if not getattr(mesh, "is_watertight", False):

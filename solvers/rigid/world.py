@@ -402,6 +402,33 @@ class World:
 
     poses = state
 
+    def export_colliders(self, colliders: Colliders, spacing: float, **material) -> list[int]:
+        """Add every body's SDF to `colliders` (for MPM/PBD one-way coupling), posed at the
+        current state; returns the field indices, in body order, for Colliders.set_poses
+        with rows of World.state() or of PoseTrack.sample(t). material: friction,
+        restitution, condition, as Colliders.add_sdf takes them."""
+        from solvers.rigid.bodies import body_sdf_grid
+
+        self._pack()
+        idx = []
+        for i, b in enumerate(self.bodies):
+            phi, origin, h = body_sdf_grid(b, spacing)
+            s = self.S[i]
+            idx.append(
+                colliders.add_sdf(
+                    phi,
+                    origin,
+                    h,
+                    position=s[0:3],
+                    orientation=s[3:7],
+                    velocity=s[7:10],
+                    angular_velocity=s[10:13],
+                    name=f"rigid:{self.names[i]}",
+                    **material,
+                )
+            )
+        return idx
+
     # -- diagnostics ---------------------------------------------------------------------------
     def diagnostics(self, states: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Energies and momenta of the dynamic bodies for states (..., N, 13) (default: now).

@@ -105,3 +105,12 @@ def test_bad_inputs_name_the_problem():
         Body.sphere(0.1, mass=1.0, friction=0.5, static_friction=0.3)
     with pytest.raises(ConfigError, match="degenerate|not that of a physical body"):
         Body.from_particles(np.c_[np.arange(5.0), np.zeros(5), np.zeros(5)], masses=np.ones(5))
+
+
+def test_gaussian_covariances_from_scales_and_rotations():
+    from solvers.rigid import gaussian_covariances
+
+    s = np.array([[0.1, 0.2, 0.3]])
+    q = np.array([[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]])  # 90 deg about z: x <-> y
+    cov = gaussian_covariances(s, q)[0]
+    np.testing.assert_allclose(cov, np.diag([0.04, 0.01, 0.09]), atol=1e-15)

@@ -118,3 +118,32 @@ def test_config_errors_name_the_field():
         w.run(1, 0)
     with pytest.raises(ConfigError, match="orientation"):
         Body.sphere(0.1, mass=1, orientation=(0, 0, 0, 0))
+
+
+def test_export_colliders_poses_the_bodies_sdfs_from_the_track():
+    from solvers.colliders import Colliders, query
+
+    w = World(colliders=ground())
+    w.add(
+        Body.box(
+            (0.1, 0.05, 0.2), mass=1, position=(0, 0.5, 0), angular_velocity=(0, 3, 0), name="box"
+        )
+    )
+    w.add(Body.sphere(0.1, mass=1, position=(1, 0.5, 0), name="ball"))
+    run = w.run(30, 60, record_track=True)
+    c = Colliders()
+    idx = w.export_colliders(c, spacing=0.01, friction=0.3)
+    assert c.names == ["rigid:box", "rigid:ball"]
+    t = 0.5 * (run.times[10] + run.times[11])
+    pose = run.track.sample(t)
+    c.set_poses(idx, pose)
+    a = c.pack()
+    # a point 15 cm above the ball's centre is 5 cm outside its surface (r = 0.1)
+    p = pose[1, 0:3] + np.array([0, 0.15, 0])
+    phi, nx, ny, nz, vx, vy, vz, mu, e, cond, k = query(*p, a.planes, a.fields, a.data, a.poses)
+    assert k == 1 and phi == pytest.approx(0.05, abs=2e-3) and ny == pytest.approx(1.0, abs=1e-2)
+    assert vy == pytest.approx(pose[1, 8], abs=1e-9)  # the surface moves with the body
+    # the box's top face (half height 5 cm) turns with the body: 6 cm above the COM is 1 cm out
+    p = pose[0, 0:3] + np.array([0, 0.06, 0])
+    phi = query(*p, a.planes, a.fields, a.data, a.poses)[0]
+    assert phi == pytest.approx(0.01, abs=2e-3)
