@@ -147,3 +147,22 @@ def test_export_colliders_poses_the_bodies_sdfs_from_the_track():
     p = pose[0, 0:3] + np.array([0, 0.06, 0])
     phi = query(*p, a.planes, a.fields, a.data, a.poses)[0]
     assert phi == pytest.approx(0.01, abs=2e-3)
+
+
+def test_contact_buffer_overflow_regrows_and_replays_the_frame():
+    def world():
+        w = World(colliders=ground())
+        for i in range(4):
+            w.add(Body.box((0.1, 0.1, 0.1), mass=1, position=(0.3 * i, 0.1 + 0.05 * i, 0)))
+        return w
+
+    ref = world().run(30, 60)
+    w = world()
+    w._pack()
+    w._capacity = 0
+    w._ensure_capacity(3)  # far too small: every frame with contacts overflows at first
+    run = w.run(30, 60)
+    assert w._capacity > 3
+    # equal up to the solver tolerance: a replayed frame starts without warm-start impulses
+    np.testing.assert_allclose(run.position, ref.position, atol=1e-6)
+    np.testing.assert_allclose(run.max_penetration, ref.max_penetration, atol=1e-6)
