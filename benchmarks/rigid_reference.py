@@ -131,15 +131,11 @@ def ours_spin(max_dt):
     return drift(r.kinetic_energy), drift(np.linalg.norm(r.angular_momentum, axis=1))
 
 
-def ours_hundred():
+def ours_hundred(can_sleep=True):
     w = World(colliders=ground(0.5), max_dt=DT)
     for kind, x, z, h in layout():
-        pos = (x, h, z)
-        w.add(
-            Body.sphere(0.1, mass=1.0, position=pos)
-            if kind == "sphere"
-            else Body.box((0.1,) * 3, mass=1.0, position=pos)
-        )
+        kw = dict(mass=1.0, position=(x, h, z), can_sleep=can_sleep)
+        w.add(Body.sphere(0.1, **kw) if kind == "sphere" else Body.box((0.1,) * 3, **kw))
     t = time.perf_counter()
     r = w.run(2400, 240)
     t = time.perf_counter() - t
@@ -425,6 +421,12 @@ def main() -> None:
     res["cp4d dt=1ms"]["hundred_s"] = None
     runs = [ours_hundred() for _ in range(1 if args.quick else 3)]
     res["cp4d dt=1/240"]["hundred_s"] = [r[0] for r in runs]
+    n_awake = 1 if args.quick else 3
+    res["cp4d dt=1/240"]["hundred_awake_s"] = [ours_hundred(False)[0] for _ in range(n_awake)]
+    res["cp4d dt=1/240"]["hundred_final"] = {
+        "mean_height": runs[0][1],
+        "max_penetration": runs[0][2],
+    }
     res["cp4d dt=1/240"]["version"] = "cp4d (this repo)"
     res["cp4d dt=1ms"]["version"] = "cp4d (this repo)"
     for name, suite in (("PyBullet", pybullet_suite), ("MuJoCo", mujoco_suite)):
@@ -469,11 +471,20 @@ def main() -> None:
         "-",
         lambda r: f"{100 * 2400 / statistics.median(r['hundred_s']) / 1e3:.0f}k",
     )
+    row(
+        "  the same, sleeping off",
+        "-",
+        lambda r: f"{100 * 2400 / statistics.median(r['hundred_awake_s']) / 1e3:.0f}k",
+    )
     ref = res.get("PyBullet", {}).get("hundred_s")
     if ref:
         ours = 100 * 2400 / statistics.median(res["cp4d dt=1/240"]["hundred_s"])
         pb = 100 * 2400 / statistics.median(ref)
-        print(f"\ncp4d / PyBullet body-steps/s on the 100-body scene: {ours / pb:.2f}x (same run)")
+        awake = 100 * 2400 / statistics.median(res["cp4d dt=1/240"]["hundred_awake_s"])
+        print(
+            f"\ncp4d / PyBullet body-steps/s on the 100-body scene: {ours / pb:.2f}x "
+            f"({awake / pb:.2f}x with sleeping off; same run)"
+        )
     if args.json:
         args.json.write_text(json.dumps(res, indent=1, default=float))
 
