@@ -168,12 +168,13 @@ def wall_sample(tab, phi, h):
 
 
 @njit(cache=True, nogil=True)
-def wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h):
+def wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn):
     """Density of the solid walls seen by a particle and its gradient (rho units, rho / m).
 
     A wall is modelled as the rest lattice continued beyond it (`tab`), so a particle of
     the rest lattice next to a wall sees rho0 instead of a kernel deficit; walls[k] = 0
-    switches face k (x-, x+, y-, y+, z-, z+) off.
+    switches face k (x-, x+, y-, y+, z-, z+) off. Colliders count the same way through the
+    particle's distance cphi[i] to the nearest one and its normal cn[i] (empty = none).
     """
     dens = 0.0
     gx = 0.0
@@ -203,6 +204,14 @@ def wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h):
                     gy += g
                 else:
                     gz += g
+    if cphi.shape[0] > 0:
+        phi = cphi[i]
+        if phi < h:
+            dens += wall_sample(tab, phi, h)
+            g = wall_sample(dtab, phi, h)
+            gx += g * cn[i, 0]
+            gy += g * cn[i, 1]
+            gz += g * cn[i, 2]
     return dens, gx, gy, gz
 
 
@@ -212,7 +221,9 @@ def wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h):
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
-def compute_lambda(x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi, walls, tab, dtab):
+def compute_lambda(
+    x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi, walls, tab, dtab, cphi, cn
+):
     """lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps); also stores rho_i (walls included)."""
     n = x.shape[0]
     h2 = h * h
@@ -252,7 +263,7 @@ def compute_lambda(x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi,
                 gx -= c * pair_dir(ids[i], ids[j], 0)
                 gy -= c * pair_dir(ids[i], ids[j], 1)
                 gz -= c * pair_dir(ids[i], ids[j], 2)
-        wd, wx, wy, wz = wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h)
+        wd, wx, wy, wz = wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn)
         dens += wd
         gx += wx * inv_rho0
         gy += wy * inv_rho0
@@ -283,6 +294,8 @@ def compute_delta(
     walls,
     tab,
     dtab,
+    cphi,
+    cn,
     clo,
     chi,
 ):
@@ -330,7 +343,7 @@ def compute_delta(
                 sy -= c * pair_dir(ids[i], ids[j], 1)
                 sz -= c * pair_dir(ids[i], ids[j], 2)
         if li != 0.0:
-            _, wx, wy, wz = wall_terms(xi, yi, zi, lo, hi, walls, tab, dtab, h)
+            _, wx, wy, wz = wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn)
             sx += li * wx * inv_rho0
             sy += li * wy * inv_rho0
             sz += li * wz * inv_rho0
@@ -340,11 +353,13 @@ def compute_delta(
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def density_only(x, nbr, nbr_count, h, mass, rho, lo, hi, walls, tab, dtab):
+def density_only(x, nbr, nbr_count, h, mass, rho, lo, hi, walls, tab, dtab, cphi, cn):
     n = x.shape[0]
     w0 = poly6(0.0, h)
     for i in prange(n):
-        wd, _, _, _ = wall_terms(x[i, 0], x[i, 1], x[i, 2], lo, hi, walls, tab, dtab, h)
+        wd, _, _, _ = wall_terms(
+            i, x[i, 0], x[i, 1], x[i, 2], lo, hi, walls, tab, dtab, h, cphi, cn
+        )
         dens = mass * w0 + wd
         for k in range(nbr_count[i]):
             j = nbr[i, k]

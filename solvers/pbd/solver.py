@@ -227,6 +227,13 @@ class PBFSolver:
         pr = self.preset
         d, h = pr.spacing, pr.h
         duration = (n_frames - 1) / fps
+        est = sum(v.estimate_count(d) for v in self.volumes)
+        if est > pr.max_particles:
+            raise InfeasibleSceneError(
+                f"PBFSolver {self.name!r}: the fluid volumes hold up to {est} particles at spacing {d:g} m,"
+                f" beyond preset {pr.name!r}'s budget of {pr.max_particles}; use a coarser preset or a larger"
+                " particle_radius"
+            )
         p0, v0 = self._initial_points()
         states = [EmitterState(e, d) for e in self.emitters]
         n_emit = 0
@@ -354,6 +361,7 @@ class PBFSolver:
         self._allocated = True
         self._have_neighbours = False
         self._contact = None
+        self._no_contact = (np.zeros(0), np.zeros((0, 3)))
         if self.colliders is not None and not getattr(self.colliders, "is_empty", False):
             from solvers.pbd import contact
 
@@ -364,7 +372,12 @@ class PBFSolver:
     # ------------------------------------------------------------------ stepping
     @property
     def _wall_args(self):
-        return (self.lo, self.hi, self.walls, self.wall_tab, self.wall_dtab)
+        if self._contact is not None:
+            m = self.n
+            cphi, cn = self._contact.phi[:m], self._contact.n[:m]
+        else:
+            cphi, cn = self._no_contact
+        return (self.lo, self.hi, self.walls, self.wall_tab, self.wall_dtab, cphi, cn)
 
     @property
     def n_particles(self) -> int:
@@ -491,6 +504,9 @@ class PBFSolver:
             self._contact.set_time(self.t + dt)
             self._contact.project(self.xs[:n])
         self._neighbours(n)
+        if self._contact is not None:
+            # the per-particle collider distances follow the new (cell-sorted) order
+            self._contact.project(self.xs[:n])
         h = self._plan.h
         for _ in range(pr.iterations):
             K.compute_lambda(

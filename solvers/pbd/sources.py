@@ -89,6 +89,13 @@ class FluidVolume:
             name=name,
         )
 
+    def estimate_count(self, spacing: float) -> int:
+        """An upper bound on len(sample(spacing)), computed without sampling."""
+        if self.kind == "points":
+            return len(self.given)
+        n = np.floor((np.asarray(self.hi) - np.asarray(self.lo)) / spacing + 1e-9)
+        return int(np.prod(np.maximum(n, 0)))
+
     def sample(self, spacing: float) -> np.ndarray:
         """Particle positions of this volume on a cubic lattice of `spacing`."""
         if self.kind == "points":

@@ -248,3 +248,26 @@ def test_kernel_gradients_match_finite_differences():
     fd = (K.poly6((r + e) ** 2, h) - K.poly6((r - e) ** 2, h)) / (2 * e)
     assert fd < 0
     assert K.spiky_grad_coeff(r, h) > 0 and K.spiky_grad_coeff(h, h) == 0.0
+
+
+def test_fluid_rests_on_a_collider_ground_as_on_a_domain_floor():
+    # colliders add the ghost density of the rest lattice behind them, like the domain walls
+    out = {}
+    for ground in ("domain", "collider"):
+        c, lo_y = None, 0.0
+        if ground == "collider":
+            c = Colliders()
+            c.add_plane((0, 0, 0), (0, 1, 0), name="ground")
+            lo_y = -0.1
+        s = PBFSolver(
+            [FluidVolume.box((0, 0, 0), (0.08, 0.16, 0.08))],
+            colliders=c,
+            domain=Domain((0, lo_y, 0), (0.08, 0.3, 0.08)),
+        )
+        res = s.run(11, 30)
+        out[ground] = (
+            res.positions[-1][:, 1].mean() - res.positions[0][:, 1].mean(),
+            res.positions[-1],
+        )
+    assert abs(out["collider"][0]) < 2e-3
+    assert np.allclose(out["collider"][1], out["domain"][1], atol=1e-4)

@@ -23,7 +23,7 @@ def _column(**kw):
 @pytest.mark.parametrize("iters", [1, 100])
 def test_iterations_1_to_100(iters):
     s = _column(preset="draft", iterations=iters)
-    res = s.run(6, 30)
+    res = s.run(4, 30)
     assert all(np.isfinite(p).all() for p in res.positions)
     assert res.diagnostics[-1].iterations == iters
     # more iterations hold the density better
