@@ -449,9 +449,28 @@ class Progress:
             )
 
 
+# Imported lazily *inside* tasks by the engine or by xarray's to_zarr (which probes
+# dask.distributed for its lock). Two threads importing them at once can hit Python's
+# "partially initialized module" error on their circular imports, so the scheduling
+# thread imports them before any task starts.
+_TASK_IMPORTS = ("numba", "dask.array", "dask.distributed", "xarray", "zarr")
+
+
+def _preimport() -> None:
+    import importlib
+
+    for name in _TASK_IMPORTS:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
 def _execute_local(plan: Plan, threads: int, on_result) -> None:
     import dask
     from dask.callbacks import Callback
+
+    _preimport()
 
     graph = {tk: (run_task, spec, *plan.deps[tk]) for tk, spec in plan.tasks.items()}
 
@@ -621,6 +640,7 @@ def build(
             if progress:
                 print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
             try:
+                client.run(_preimport)  # same import race inside multi-threaded workers
                 _execute_distributed(the_plan, client, rec.on_result)
             finally:
                 client.close()

@@ -117,10 +117,11 @@ def test_concurrent_builds_on_one_store(tmp_path):
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], outs
     arts = store.artifacts()
-    assert len(arts) == 6 * 4 and len({(a.node, a.key) for a in arts}) == len(arts)
+    assert len(arts) == 6 * 4 and len({(a.node, a.key) for a in arts}) == len(arts), arts
     for a in arts:
         store.verify(a.node, a.key)
-    assert store.stale_temporaries() == [] and not list(store.root.glob("*/.tmp-*"))
+    left = list(store.root.glob("*/.tmp-*"))
+    assert not left, (left, outs)
     for i in range(6):
         rec = read_index(store, f"s{i}")
         assert rec["status"] == "ok" and set(rec["stages"]) == {"source", "double", "tail", "slow"}
