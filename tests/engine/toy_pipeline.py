@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 
+import dask.array as da
 import numpy as np
 import xarray as xr
 
@@ -46,8 +47,6 @@ def _slow_chunk(x: np.ndarray, delay: float) -> np.ndarray:
 @node("slow", version="1", params={"delay": param("write_delay", default=0.0)}, inputs=["source"])
 def slow(ctx: NodeContext, source: xr.Dataset, *, delay: float) -> xr.Dataset:
     """Lazy output: every chunk is computed (slowly) while the store writes it."""
-    import dask.array as da
-
     COUNTS["slow"] += 1
     x = da.from_array(np.asarray(source.x.values), chunks=max(1, source.sizes["i"] // 6))
     return xr.Dataset({"z": ("i", x.map_blocks(_slow_chunk, delay, dtype=x.dtype))})
