@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import imageio.v2 as imageio
 import numpy as np
 import xarray as xr
 from numba import njit
@@ -158,8 +159,6 @@ def metrics(
 @node("render", version="1", params={"fps": param("render.fps", default=10)}, inputs=["simulate"])
 def render(ctx: NodeContext, simulate: xr.Dataset, *, fps: int) -> Artifact:
     """An mp4 of the temperature field (side file) and its first frame as a thumbnail."""
-    import imageio.v2 as imageio
-
     u = simulate.u.values
     lo, hi = float(u.min()), float(u.max())
     frames = np.round(255.0 * (u - lo) / max(hi - lo, 1e-30)).astype(np.uint8)
