@@ -58,3 +58,28 @@ def test_example_dataset_loads():
         by["heat-b-noisy"].params["init"]["noise"] == 0.05
         and by["heat-b"].params["heat"]["alpha"] == 0.02
     )
+
+
+def test_recompute_is_bit_identical_including_noise_and_video(tmp_path):
+    from cp4d_graph import ArtifactStore
+
+    params = {
+        "grid": {"n": 13},
+        "heat": {"alpha": 0.01, "t_end": 0.1, "modes": [1, 1], "frames": 3},
+    }
+    sc = [Scene("h", {**params, "init": {"noise": 0.1}}, tmp_path)]
+    digests = []
+    for i in range(2):  # two independent stores: every node recomputed from scratch
+        store = ArtifactStore(tmp_path / f"s{i}")
+        report = build(PIPELINE, sc, store, progress=False)
+        assert report.ok and report.executed == 5
+        digests.append(
+            {
+                (st["node"], rel): sha
+                for st in report.records["h"]["stages"].values()
+                for rel, (_size, sha) in store.manifest(st["node"], st["key"])["files"].items()
+                if not rel.endswith("zarr.json")  # metadata holds wall time and host
+            }
+        )
+    assert digests[0] == digests[1]
+    assert ("render", "files/heat.mp4") in digests[0] and ("initial", "u0/c/0/0") in digests[0]
