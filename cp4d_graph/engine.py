@@ -349,7 +349,7 @@ def plan(
                 continue
             try:
                 kwargs, keyed = _resolve_params(scene, node)
-            except (ConfigError, UnhashableValueError) as exc:
+            except (ConfigError, UnhashableValueError, OSError) as exc:
                 sp.stages[node.name] = StageRecord(
                     node.name, None, StageStatus.FAILED, error=error_record(exc, node.name)
                 )

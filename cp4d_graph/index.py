@@ -7,11 +7,14 @@ an inter-process lock, so two builds of one store never lose a scene's record.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
+
+from solvers.errors import ConfigError
 
 from .store import ArtifactStore, to_jsonable
 
@@ -52,9 +55,25 @@ class StageRecord:
 
 
 def read_index(store: ArtifactStore, scene: str) -> dict[str, Any] | None:
-    """A scene's index as stored, or None if the scene was never built."""
-    text = store.read_text(f"{INDEX_DIR}/{scene}.json")
-    return None if text is None else json.loads(text)
+    """A scene's index as stored, or None if the scene was never built.
+
+    An unreadable index (edited by hand, a disk error) is kept aside as
+    ``<scene>.json.unreadable`` with a warning, and the scene counts as not built: its
+    artifacts are still there, so the next build resolves it again from cache hits.
+    """
+    rel = f"{INDEX_DIR}/{scene}.json"
+    text = store.read_text(rel)
+    if text is None:
+        return None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        store.write_text(f"{rel}.unreadable", text)
+        print(
+            f"cp4d: warning: index of scene {scene!r} is unreadable ({exc}); kept as {rel}.unreadable",
+            file=sys.stderr,
+        )
+        return None
 
 
 def scenes(store: ArtifactStore) -> list[str]:
@@ -99,7 +118,15 @@ def referenced(store: ArtifactStore) -> set[tuple[str, str]]:
     """Every (node, key) that some scene index points to."""
     out = set()
     for name in scenes(store):
-        rec = read_index(store, name) or {}
+        text = store.read_text(f"{INDEX_DIR}/{name}.json") or "{}"
+        try:
+            rec = json.loads(text)
+        except json.JSONDecodeError as exc:
+            # Never guess what an unreadable index referenced: gc would delete its data.
+            raise ConfigError(
+                f"index of scene {name!r} is unreadable ({exc}); rebuild that scene (or "
+                f"remove {INDEX_DIR}/{name}.json) before collecting garbage"
+            ) from exc
         for st in rec.get("stages", {}).values():
             if st.get("key"):
                 out.add((st["node"], st["key"]))

@@ -328,3 +328,19 @@ def test_peak_memory_of_a_node_is_recorded(tmp_path):
     prov = store.attrs("hog", report.records["m"]["stages"]["hog"]["key"])["cp4d"]
     grew = prov["peak_rss_bytes"] - prov["rss_before_bytes"]
     assert 150 * 2**20 < grew < 400 * 2**20  # the node touched 200 MiB for ~0.1 s
+
+
+def test_unreadable_index_is_kept_aside_and_rebuilt_from_hits(tmp_path, counts):
+    store = ArtifactStore(tmp_path / "store")
+    sc = [scene("a", tmp_path)]
+    build(PIPELINE, sc, store, progress=False)
+    (store.root / "_index" / "a.json").write_text("{ not json")
+    from cp4d_graph.index import referenced
+
+    with pytest.raises(ConfigError, match="unreadable"):  # gc refuses to guess
+        referenced(store)
+    counts.clear()
+    report = build(PIPELINE, sc, store, progress=False)
+    assert report.ok and not counts  # all hits: artifacts were never at risk
+    assert (store.root / "_index" / "a.json.unreadable").read_text() == "{ not json"
+    assert read_index(store, "a")["status"] == "ok"
