@@ -67,29 +67,20 @@ def maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    ap.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
-    ap.add_argument("--full", action="store_true", help="dense baseline for every case (slow)")
-    ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
-    sizes = [10_000, 100_000, 1_000_000] if not args.quick else [2_000, 10_000]
-    resolutions = [256, 512] if not args.quick else [64, 128]
-    n_sub = 1024 if not args.quick else 512
+def forward_section(args, sizes, resolutions, n_sub):
     torch.set_grad_enabled(False)
     # The plain rasterizer's cost is linear in N (every chunk of 256 Gaussians is evaluated at
     # every pixel; there is nothing to skip): it is timed on a random subset of n_sub Gaussians
     # of each scene and scaled by N / n_sub, and once in full (or always with --full) to check.
     check = (resolutions[0] // 2, sizes[0])  # (res, N) where the plain one also runs in full
     per_gaussian = {}
+    warm_sub = [torch.tensor(a, dtype=torch.float32) for a in scene(256, seed=6)]
+    rasterize_dense_torch(*warm_sub, *camera(64), 64, 64)  # warm-up of torch's kernels
     for res in [check[0], *resolutions]:
         sub = scene(n_sub, seed=5)
         V, K = camera(res)
         ts = [torch.tensor(a, dtype=torch.float32) for a in sub]
-        rasterize_dense_torch(*ts, V, K, res, res)  # warm-up
-        t_d, _ = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 3)  # noqa: B023
+        t_d, _ = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 2)  # noqa: B023
         per_gaussian[res] = t_d / n_sub
     rows = []
     warm = scene(1000)
@@ -114,12 +105,20 @@ def main() -> None:
         rows.append(row)
         print(row, flush=True)
 
+    return rows, per_gaussian
+
+
+def grad_section(args):
     # differentiable: forward + backward at 128^2 with 20k Gaussians (float32 and float64)
     grad_rows = []
     n, res = (20_000, 128) if not args.quick else (2_000, 64)
     sc = scene(n, seed=1)
     V, K = camera(res)
     torch.set_grad_enabled(True)
+    warm = [torch.tensor(a) for a in scene(200, seed=2)]
+    for ck in (False, True):  # JIT / cache load and checkpoint set-up outside the timings
+        w = [t.requires_grad_() for t in warm]
+        rasterize_torch(*w, V, K, res, res, checkpoint=ck)[0].sum().backward()
     for dt in (torch.float32, torch.float64):
         for ck in (False, True):
             ts = [torch.tensor(a, dtype=dt, requires_grad=True) for a in sc]
@@ -146,6 +145,25 @@ def main() -> None:
     with torch.no_grad():
         t_dense_f, _ = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 1)
 
+    return grad_rows, t_dense_f, n, res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
+    ap.add_argument("--full", action="store_true", help="dense baseline for every case (slow)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--grad-only", action="store_true", help="only the differentiable rasterizer")
+    args = ap.parse_args()
+    sizes = [10_000, 100_000, 1_000_000] if not args.quick else [2_000, 10_000]
+    resolutions = [256, 512] if not args.quick else [64, 128]
+    n_sub = 1024 if not args.quick else 512
+    rows, per_gaussian = [], {}
+    grad_rows, t_dense_f, n, res = grad_section(args)
+    if not args.grad_only:
+        rows, per_gaussian = forward_section(args, sizes, resolutions, n_sub)
     print("\n### Numba forward vs plain vectorised PyTorch (same math), one process\n")
     print(
         "| N | image | Numba s/frame | Numba frames/s | plain torch s/frame | speed-up | max abs diff (f32 torch) |"

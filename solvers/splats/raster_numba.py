@@ -160,6 +160,7 @@ def rasterize(
     viewmat = np.ascontiguousarray(viewmat, dtype=f)
     intr = np.ascontiguousarray(intr, dtype=f)
     width, height, tile = int(width), int(height), int(tile)
+    check_inputs(means, scales, quats, opacities, colors)
     bg = background_image(background, width, height)
     mean2d, conic, depth, radius = project_gaussians(
         means, scales, quats, viewmat, intr, width, height, float(near), float(far)
@@ -170,6 +171,28 @@ def rasterize(
         mean2d, conic, depth, radius, opacities, colors, offsets, ids, bg, width, height, tile
     )
     return rgb, alpha, dep, int(order.shape[0])
+
+
+def check_inputs(means, scales, quats, opacities, colors) -> None:
+    """Cheap guards so bad values fail here, by name and index, not as garbage pixels."""
+    n = means.shape[0]
+    for name, arr, width in (("means", means, 3), ("scales", scales, 3), ("quats", quats, 4),
+                             ("opacities", opacities, 1), ("colors", colors, 3)):  # fmt: skip
+        if arr.shape[0] != n or (width > 1 and arr.shape[1:] != (width,)):
+            raise ConfigError(f"rasterize: {name} has shape {arr.shape}, expected ({n}, {width})")
+        bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            raise ConfigError(
+                f"rasterize: {name} is NaN/inf at gaussian index {int(np.flatnonzero(bad)[0])}"
+            )
+    if n and scales.min() <= 0:
+        i = int(np.flatnonzero((scales <= 0).any(axis=1))[0])
+        raise ConfigError(f"rasterize: scales must be > 0; gaussian index {i} has {scales[i]}")
+    qn = (quats * quats).sum(axis=1)
+    if n and qn.min() == 0:
+        raise ConfigError(
+            f"rasterize: quats is zero at gaussian index {int(np.flatnonzero(qn == 0)[0])}"
+        )
 
 
 def background_image(background, width: int, height: int) -> np.ndarray:

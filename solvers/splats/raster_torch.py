@@ -35,6 +35,7 @@ from solvers.splats.raster_numba import (
     T_MIN,
     TILE,
     background_image,
+    check_inputs,
     composite_tiles,
 )
 
@@ -185,6 +186,7 @@ def rasterize_torch(
 
     # discrete decisions, on detached values, by the same kernels as the Numba forward
     f64 = lambda x: np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float64)  # noqa: E731
+    check_inputs(f64(means), f64(scales), f64(quats), f64(opacities).reshape(-1), f64(colors))
     m2, cn, dp, radius = project_gaussians(
         f64(means), f64(scales), f64(quats), np.asarray(viewmat, np.float64), intr, width, height,
         float(near), float(far),

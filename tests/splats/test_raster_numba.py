@@ -159,3 +159,30 @@ def test_numba_matches_independent_per_pixel_loop(scene):
                 T *= 1 - al
             ref[i, j] = C + T * np.array([0.2, 0.3, 0.4])
     np.testing.assert_allclose(rgb, ref, atol=1e-12)
+
+
+def test_kernel_inputs_are_checked_by_name_and_index(scene):
+    m, s, q, o, c = scene(5)
+    m[3, 1] = np.nan
+    with pytest.raises(ConfigError, match="means is NaN/inf at gaussian index 3"):
+        rasterize(m, s, q, o, c, np.eye(4), np.array([10.0, 10, 5, 5]), 10, 10)
+    m[3, 1] = 0
+    q[2] = 0
+    with pytest.raises(ConfigError, match="quats is zero at gaussian index 2"):
+        rasterize(m, s, q, o, c, np.eye(4), np.array([10.0, 10, 5, 5]), 10, 10)
+
+
+def test_sh_colour_depends_on_the_view_direction():
+    from cp4d_graph.splats import look_at
+
+    sh = np.zeros((1, 3, 3), np.float32)
+    sh[0, 2, 0] = 0.5  # degree-1 coefficient of the basis function -C1 * x (red only)
+    ds = make_splats([[0.0, 0, 0]], [0.2], opacity=[0.9], color=[0.5, 0.5, 0.5], sh=sh)
+    reds = []
+    for eye in ([3.0, 0, 0], [-3.0, 0, 0]):
+        cam = Camera.from_fov(40, 21, 21, look_at(eye, (0, 0, 0)))
+        r = render(ds, cam)
+        reds.append(r.rgb[10, 10, 0] / r.alpha[10, 10])
+    # view direction from the camera to the Gaussian: x = -1 from +x, +1 from -x
+    C1 = 0.4886025119029199
+    np.testing.assert_allclose(reds, [0.5 + C1 * 0.5, 0.5 - C1 * 0.5], atol=1e-9)
