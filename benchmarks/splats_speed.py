@@ -67,45 +67,44 @@ def maxrss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def forward_section(args, sizes, resolutions, n_sub):
+def forward_section(args, sizes, resolutions):
+    """Numba against the plain torch rasterizer.
+
+    The plain one evaluates every Gaussian at every pixel (chunks of 256, nothing to skip), so its
+    time is linear in N x H x W. It runs in full at two anchors, (N0, res/2) and (N0, res) with
+    N0 = the smallest N, which checks that scaling; the other cases are scaled from the larger
+    anchor by N x H x W. ``--full`` runs every case in full instead.
+    """
     torch.set_grad_enabled(False)
-    # The plain rasterizer's cost is linear in N (every chunk of 256 Gaussians is evaluated at
-    # every pixel; there is nothing to skip): it is timed on a random subset of n_sub Gaussians
-    # of each scene and scaled by N / n_sub, and once in full (or always with --full) to check.
-    check = (resolutions[0] // 2, sizes[0])  # (res, N) where the plain one also runs in full
-    per_gaussian = {}
+    n0, r0 = sizes[0], resolutions[0]
+    anchors = [(n0, r0 // 2), (n0, r0)]
     warm_sub = [torch.tensor(a, dtype=torch.float32) for a in scene(256, seed=6)]
     rasterize_dense_torch(*warm_sub, *camera(64), 64, 64)  # warm-up of torch's kernels
-    for res in [check[0], *resolutions]:
-        sub = scene(n_sub, seed=5)
-        V, K = camera(res)
-        ts = [torch.tensor(a, dtype=torch.float32) for a in sub]
-        t_d, _ = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 2)  # noqa: B023
-        per_gaussian[res] = t_d / n_sub
-    rows = []
-    warm = scene(1000)
-    rasterize(*warm, *camera(64), 64, 64)  # JIT (or cache load) outside the timings
-    cases = [(check[1], check[0])] + [(n, res) for n in sizes for res in resolutions]
-    for n, res in cases:
+    rasterize(*scene(1000), *camera(64), 64, 64)  # JIT (or cache load) outside the timings
+    rows, anchor_s = [], None
+    for n, res in anchors + [
+        (n, res) for n in sizes for res in resolutions if (n, res) not in anchors
+    ]:
         sc = scene(n)
         V, K = camera(res)
         reps = args.repeats if n < 1_000_000 else 1
         rasterize(*sc, V, K, res, res)
         t_nb, out = timed(lambda: rasterize(*sc, V, K, res, res), reps)  # noqa: B023
         row = {"N": n, "res": res, "numba_s": t_nb, "numba_fps": 1 / t_nb, "visible": out[3]}
-        if args.full or (res, n) == (check[0], check[1]):
+        if args.full or (n, res) in anchors:
             ts = [torch.tensor(a, dtype=torch.float32) for a in sc]
             t_d, dense = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 1)  # noqa: B023
             row.update(torch_dense_s=t_d, dense_measured=True)
             row["max_abs_diff_f32"] = float(np.abs(dense[0].numpy() - out[0]).max())
-            row["dense_linear_model_s"] = per_gaussian[res] * n if res in per_gaussian else np.nan
+            if (n, res) == anchors[1]:
+                anchor_s = t_d
         else:
-            row.update(torch_dense_s=per_gaussian[res] * n, dense_measured=False)
+            scale = (n / n0) * (res / r0) ** 2
+            row.update(torch_dense_s=anchor_s * scale, dense_measured=False)
         row["speedup"] = row["torch_dense_s"] / t_nb
         rows.append(row)
         print(row, flush=True)
-
-    return rows, per_gaussian
+    return rows
 
 
 def grad_section(args):
@@ -159,11 +158,10 @@ def main() -> None:
     args = ap.parse_args()
     sizes = [10_000, 100_000, 1_000_000] if not args.quick else [2_000, 10_000]
     resolutions = [256, 512] if not args.quick else [64, 128]
-    n_sub = 1024 if not args.quick else 512
-    rows, per_gaussian = [], {}
+    rows = []
     grad_rows, t_dense_f, n, res = grad_section(args)
     if not args.grad_only:
-        rows, per_gaussian = forward_section(args, sizes, resolutions, n_sub)
+        rows = forward_section(args, sizes, resolutions)
     print("\n### Numba forward vs plain vectorised PyTorch (same math), one process\n")
     print(
         "| N | image | Numba s/frame | Numba frames/s | plain torch s/frame | speed-up | max abs diff (f32 torch) |"
@@ -176,16 +174,16 @@ def main() -> None:
             f"| {r['N']:,} | {r['res']}^2 | {r['numba_s']:.3f} | {r['numba_fps']:.2f} | {dense} | "
             f"{r['speedup']:.0f}x | {diff} |"
         )
-    for r in rows:
-        if r["dense_measured"] and np.isfinite(r.get("dense_linear_model_s", np.nan)):
-            print(
-                f"\ncheck of the linear model at {r['res']}^2, N={r['N']:,}: measured "
-                f"{r['torch_dense_s']:.2f} s, scaled from {n_sub} Gaussians "
-                f"{r['dense_linear_model_s']:.2f} s"
-            )
+    anchors = [r for r in rows if r["dense_measured"]]
+    if len(anchors) >= 2:
+        a, b = anchors[0], anchors[1]
+        print(
+            f"\nplain torch scaling check: {b['res']}^2 / {a['res']}^2 = "
+            f"{b['torch_dense_s'] / a['torch_dense_s']:.2f} (pixel ratio {(b['res'] / a['res']) ** 2:.0f})"
+        )
     print(
-        f"(scaled) = plain torch timed on {n_sub} Gaussians of the same distribution x N/{n_sub}; "
-        "--full times every case."
+        "(scaled) = the measured plain-torch time at the largest measured anchor x (N x H x W) ratio "
+        "(its cost is linear in N x H x W); --full times every case."
     )
     print("\n### Differentiable tiled torch rasterizer, forward + backward\n")
     print(
