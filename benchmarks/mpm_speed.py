@@ -40,11 +40,20 @@ def lattice(n_grid: int) -> np.ndarray:
     nc = n_grid // 4
     g = (np.arange(2 * nc) + 0.5) * (0.5 * dx)
     X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
-    return (np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) + np.array([0.375, 0.45, 0.375])).astype(np.float32)
+    return (np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) + np.array([0.375, 0.45, 0.375])).astype(
+        np.float32
+    )
 
 
 def make_sim(workload: str, n_grid: int):
-    from solvers.mpm import Domain, ElasticMaterial, JFluidMaterial, MPMObject, MPMSimulator, ParticleShape
+    from solvers.mpm import (
+        Domain,
+        ElasticMaterial,
+        JFluidMaterial,
+        MPMObject,
+        MPMSimulator,
+        ParticleShape,
+    )
 
     dx = 1.0 / n_grid
     pos = lattice(n_grid).astype(np.float64)
@@ -120,13 +129,17 @@ def bytes_per_particle_substep(workload: str, n_particles: int, n_grid: int) -> 
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--steps", type=int, default=500)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--n-grid", type=int, default=64)
     ap.add_argument("--skip-taichi", action="store_true")
     ap.add_argument("--workloads", default="anchor,jelly")
-    ap.add_argument("--bandwidth-gbs", type=float, default=32.6, help="copy bandwidth (RESULTS.md, 2 threads)")
+    ap.add_argument(
+        "--bandwidth-gbs", type=float, default=32.6, help="copy bandwidth (RESULTS.md, 2 threads)"
+    )
     args = ap.parse_args()
     rows = []
     jelly_script = ROOT / "benchmarks" / "mpm_taichi_jelly.py"
@@ -135,7 +148,9 @@ def main() -> None:
         if not args.skip_taichi:
             script = ANCHOR if wl == "anchor" else jelly_script
             for extra in ([], ["--serial-p2g"]):
-                r = run_taichi(script, args.steps, args.reps, ["--n-grid", str(args.n_grid), *extra])
+                r = run_taichi(
+                    script, args.steps, args.reps, ["--n-grid", str(args.n_grid), *extra]
+                )
                 if r is not None:
                     r["engine"] = f"taichi-{wl}" + ("-serial-p2g" if extra else "-stock")
                     res.append(r)
@@ -146,7 +161,9 @@ def main() -> None:
         mine["memory_bound_particle_substeps_per_s"] = args.bandwidth_gbs * 1e9 / b
     print(json.dumps(rows, indent=None))
     print()
-    print(f"| workload | engine | threads | M particle-substeps/s | vs cp4d | mean y | mean abs(v) | notes |")
+    print(
+        "| workload | engine | threads | M particle-substeps/s | vs cp4d | mean y | mean abs(v) | notes |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         wl = r["engine"].split("-")[1]

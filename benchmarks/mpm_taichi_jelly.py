@@ -84,13 +84,17 @@ def substep():
         w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1) ** 2, 0.5 * (fx - 0.5) ** 2]
         R, _S = ti.polar_decompose(F[p])
         J = F[p].determinant()
-        tau = 2 * mu0 * (F[p] - R) @ F[p].transpose() + ti.Matrix.identity(float, 3) * lam0 * J * (J - 1)
+        tau = 2 * mu0 * (F[p] - R) @ F[p].transpose() + ti.Matrix.identity(float, 3) * lam0 * J * (
+            J - 1
+        )
         affine = -dt * p_vol * 4 * inv_dx * inv_dx * tau + p_mass * C[p]
         for offset in ti.static(ti.grouped(ti.ndrange(3, 3, 3))):
             dpos = (offset - fx) * dx
             weight = w[offset[0]][0] * w[offset[1]][1] * w[offset[2]][2]
             if ti.static(SERIAL):
-                grid_v[base + offset] = grid_v[base + offset] + weight * (p_mass * v[p] + affine @ dpos)
+                grid_v[base + offset] = grid_v[base + offset] + weight * (
+                    p_mass * v[p] + affine @ dpos
+                )
                 grid_m[base + offset] = grid_m[base + offset] + weight * p_mass
             else:
                 grid_v[base + offset] += weight * (p_mass * v[p] + affine @ dpos)

@@ -41,13 +41,26 @@ def constants(dtype) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def bin_particles(x, axis, origin, inv_dx, n_slabs, n_threads, slab_of, slab_start, order, groups):
+def bin_particles(
+    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups
+):
     """Stable counting sort of particles into slabs; groups[c, t] splits colour c's slab
-    list (slabs c, c + 2, ...) into n_threads runs of about equal particle count."""
+    list (slabs c, c + 2, ...) into n_threads runs of about equal particle count.
+
+    Returns the first particle whose stencil is not inside the grid (or is not finite),
+    -1 if none: P2G must not run then (it would write out of bounds).
+    """
     n = x.shape[0]
     counts = np.zeros(n_slabs, dtype=np.int64)
+    bad = -1
     for p in range(n):
-        b = int(math.floor((x[p, axis] - origin) * inv_dx - 0.5))
+        if bad < 0:
+            for a in range(3):
+                y = (x[p, a] - origin3[a]) * inv_dx - 0.5
+                if not (y >= 0.0 and y < shape3[a] - 2):
+                    bad = p
+        yb = (x[p, axis] - origin3[axis]) * inv_dx - 0.5
+        b = int(math.floor(yb)) if math.isfinite(yb) else 0
         s = b // SLAB_W
         if s < 0:
             s = 0
@@ -79,6 +92,7 @@ def bin_particles(x, axis, origin, inv_dx, n_slabs, n_threads, slab_of, slab_sta
         while t <= n_threads:
             groups[c, t] = nu
             t += 1
+    return bad
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)

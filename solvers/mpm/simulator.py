@@ -384,6 +384,7 @@ class MPMSimulator:
         self.axis = int(np.argmax(ext))
         self.n_slabs = (domain.shape[self.axis] + K.SLAB_W - 1) // K.SLAB_W
         self.n_threads = numba.get_num_threads()
+        self.shape3 = np.asarray(domain.shape, np.int64)
         self.slab_of = np.zeros(n, np.int32)
         self.slab_start = np.zeros(self.n_slabs + 1, np.int64)
         self.order = np.zeros(n, np.int64)
@@ -417,10 +418,12 @@ class MPMSimulator:
             self.colliders.set_poses(
                 self.moving, self.pose_track.sample(self.time + dt)[: len(self.moving)]
             )
-        K.bin_particles(
-            self.x, self.axis, o[self.axis], inv_dx, self.n_slabs, self.n_threads,
+        bad = K.bin_particles(
+            self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
             self.slab_of, self.slab_start, self.order, self.groups,
         )  # fmt: skip
+        if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
+            self._raise_bad(int(bad))
         K.clear_grid(self.grid)
         K.p2g(
             self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass, self.mpd,
@@ -447,28 +450,30 @@ class MPMSimulator:
         self._substep_in_frame += 1
         bad = self.chunk_bad[self.chunk_bad >= 0]
         if len(bad):
-            pidx = int(bad.min())
-            xp = self.x[pidx]
-            inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
-            what = (
-                "became NaN/inf"
-                if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp)))
-                else ("left the MPM grid" if not inside else "reached the grid's boundary layer")
-            )
-            if not np.all(np.isfinite(self.tau[pidx])) or not np.isfinite(self.Jp[pidx]):
-                what = "has a NaN/inf stress or plastic state"
-            raise SimulationError(
-                f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
-                f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
-                "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
-                solver="mpm",
-                frame=self.frame,
-                substep=self._substep_in_frame,
-                object=self._object_of(pidx),
-                particle=pidx,
-            )
+            self._raise_bad(int(bad.min()))
         self.last_impulses = imp
         return imp
+
+    def _raise_bad(self, pidx: int) -> None:
+        d = self.domain
+        xp = self.x[pidx]
+        inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
+        if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp))):
+            what = "became NaN/inf"
+        elif not (np.all(np.isfinite(self.tau[pidx])) and np.isfinite(self.Jp[pidx])):
+            what = "has a NaN/inf stress or plastic state"
+        else:
+            what = "left the MPM grid" if not inside else "reached the grid's boundary layer"
+        raise SimulationError(
+            f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
+            f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
+            "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
+            solver="mpm",
+            frame=self.frame,
+            substep=self._substep_in_frame,
+            object=self._object_of(pidx),
+            particle=pidx,
+        )
 
     def max_speed(self) -> float:
         return (

@@ -7,6 +7,7 @@ import pytest
 
 from solvers.colliders import BoundaryCondition, Colliders
 from solvers.mpm import (
+    PRESETS,
     Box,
     ElasticMaterial,
     GaussianFollower,
@@ -14,7 +15,6 @@ from solvers.mpm import (
     MPMObject,
     MPMSimulator,
     PlasticMaterial,
-    PRESETS,
     deform_covariances,
 )
 
@@ -27,7 +27,9 @@ SMALL = PRESETS["draft"].with_(name="small", cells_across=6)
 def test_free_fall_follows_the_parabola():
     """x(t) = x0 + v0 t + g t^2/2; symplectic Euler on the grid adds exactly -g t dt/2."""
     v0 = np.array([0.5, 1.0, -0.2])
-    obj = MPMObject("jelly", ElasticMaterial(E=1e4, nu=0.3, rho=1000), Box((0, 1, 0), (0.1, 1.1, 0.1)), v0)
+    obj = MPMObject(
+        "jelly", ElasticMaterial(E=1e4, nu=0.3, rho=1000), Box((0, 1, 0), (0.1, 1.1, 0.1)), v0
+    )
     sim = MPMSimulator([obj], preset="draft", fps=60, duration=0.2)
     sim.plan()
     x0 = sim.x.mean(axis=0)
@@ -53,7 +55,12 @@ def test_free_fall_follows_the_parabola():
 def test_two_blocks_colliding_conserve_momentum():
     mat = ElasticMaterial(E=5e3, nu=0.3, rho=1000)
     a = MPMObject("left", mat, Box((0.0, 0.0, 0.0), (0.1, 0.1, 0.1)), (1.0, 0.0, 0.0))
-    b = MPMObject("right", ElasticMaterial(E=2e4, nu=0.2, rho=500), Box((0.15, 0.02, 0.0), (0.25, 0.12, 0.1)), (-0.5, 0, 0))
+    b = MPMObject(
+        "right",
+        ElasticMaterial(E=2e4, nu=0.2, rho=500),
+        Box((0.15, 0.02, 0.0), (0.25, 0.12, 0.1)),
+        (-0.5, 0, 0),
+    )
     sim = MPMSimulator([a, b], preset="draft", gravity=(0, 0, 0), fps=60, duration=0.25)
     sim.plan()
     p0 = sim.diagnostics()["momentum"]
@@ -74,8 +81,12 @@ def _ground(condition, friction=0.0):
 
 def test_bouncing_block_never_gains_energy():
     """Undamped elastic block on a frictionless ground: energy <= 1% above the start over 2 s."""
-    obj = MPMObject("jelly", ElasticMaterial(E=2e4, nu=0.3, rho=1000), Box((0, 0.1, 0), (0.1, 0.2, 0.1)))
-    sim = MPMSimulator([obj], preset=SMALL, colliders=_ground(BoundaryCondition.SLIP), fps=30, duration=2.0)
+    obj = MPMObject(
+        "jelly", ElasticMaterial(E=2e4, nu=0.3, rho=1000), Box((0, 0.1, 0), (0.1, 0.2, 0.1))
+    )
+    sim = MPMSimulator(
+        [obj], preset=SMALL, colliders=_ground(BoundaryCondition.SLIP), fps=30, duration=2.0
+    )
     sim.plan()
     m = sim.mass.sum()
     e0 = sim.diagnostics()["total_energy"]
@@ -96,7 +107,9 @@ def _bar_frequency(preset, L=0.4, width=0.1, E=1e3, rho=10.0, periods=2.5):
     walls.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.STICKY, name="clamp")
     obj = MPMObject("bar", ElasticMaterial(E=E, nu=0.0, rho=rho), Box((0, 0, 0), (L, width, width)))
     fps = 40 * f1
-    sim = MPMSimulator([obj], preset=preset, colliders=walls, gravity=(0, 0, 0), fps=fps, duration=periods / f1)
+    sim = MPMSimulator(
+        [obj], preset=preset, colliders=walls, gravity=(0, 0, 0), fps=fps, duration=periods / f1
+    )
     sim.plan()
     X = sim.x[:, 0].copy()
     sim.v[:, 0] = 0.005 * c * np.sin(np.pi * X / (2 * L))  # first axial mode shape
@@ -156,7 +169,9 @@ def test_gaussians_follow_a_homogeneous_deformation():
     """Under v = L x (APIC reproduces affine fields exactly), F = (I + dt L)^n and
     Sigma_t = F Sigma_0 F^T, also for Gaussians between particles (interpolated)."""
     Lg = np.array([[0.3, 0.5, 0.0], [-0.2, 0.1, 0.0], [0.0, 0.1, -0.25]])
-    obj = MPMObject("cube", ElasticMaterial(E=1e-6, nu=0.3, rho=1000), Box((-0.1, -0.1, -0.1), (0.1, 0.1, 0.1)))
+    obj = MPMObject(
+        "cube", ElasticMaterial(E=1e-6, nu=0.3, rho=1000), Box((-0.1, -0.1, -0.1), (0.1, 0.1, 0.1))
+    )
     sim = MPMSimulator([obj], preset="draft", gravity=(0, 0, 0), fps=30, duration=0.3)
     sim.plan()
     X = sim.x.copy()
@@ -189,12 +204,22 @@ def test_gaussians_follow_a_homogeneous_deformation():
 def _pile_angle(friction_angle):
     sand = GranularMaterial(E=3e4, nu=0.3, rho=1500, friction_angle=friction_angle)
     c = Colliders()
-    c.add_plane((0, 0, 0), (0, 1, 0), friction=1.0, condition=BoundaryCondition.STICKY, name="ground")
+    c.add_plane(
+        (0, 0, 0), (0, 1, 0), friction=1.0, condition=BoundaryCondition.STICKY, name="ground"
+    )
     c.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.SLIP, name="symmetry")
     c.add_plane((0, 0, 0), (0, 0, 1), condition=BoundaryCondition.SLIP, name="front")
     c.add_plane((0, 0, 0.03), (0, 0, -1), condition=BoundaryCondition.SLIP, name="back")
     obj = MPMObject("sand", sand, Box((0, 0, 0), (0.06, 0.18, 0.03)))
-    sim = MPMSimulator([obj], preset="draft", colliders=c, fps=20, duration=1.2, dx=0.006, bounds=((0, 0, 0), (0.4, 0.2, 0.03)))
+    sim = MPMSimulator(
+        [obj],
+        preset="draft",
+        colliders=c,
+        fps=20,
+        duration=1.2,
+        dx=0.006,
+        bounds=((0, 0, 0), (0.4, 0.2, 0.03)),
+    )
     sim.run()
     x, y = sim.x[:, 0], sim.x[:, 1]
     # surface height profile

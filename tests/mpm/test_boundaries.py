@@ -29,8 +29,13 @@ def test_slip_ground_keeps_tangential_velocity():
 
 
 def test_sticky_ground_stops_the_block():
-    vx, _ = _slide(BoundaryCondition.STICKY, 0.0)
-    assert vx < 0.3
+    """The contact layer is held (the soft block above it rocks over it)."""
+    vx, sim = _slide(BoundaryCondition.STICKY, 0.0)
+    dx = sim.plan().dx
+    bottom = sim.x[:, 1] < 0.25 * dx
+    assert bottom.sum() > 0
+    assert np.abs(sim.v[bottom, 0]).mean() < 0.1
+    assert vx < 0.9  # and the whole block is slowed
 
 
 def test_separate_with_coulomb_friction_decelerates_at_mu_g():
@@ -48,7 +53,9 @@ def test_separate_lets_go_but_sticky_holds():
         c = Colliders()
         c.add_plane((0, 0, 0), (0, 1, 0), condition=cond, name="ground")
         obj = MPMObject("block", JELLY, Box((0, 0.0, 0), (0.1, 0.05, 0.1)), (0, 1.0, 0))
-        sim = MPMSimulator([obj], preset=TINY, colliders=c, fps=100, duration=0.05, gravity=(0, 0, 0))
+        sim = MPMSimulator(
+            [obj], preset=TINY, colliders=c, fps=100, duration=0.05, gravity=(0, 0, 0)
+        )
         sim.run()
         assert (sim.x[:, 1].min() > 0.02) == leaves
 
@@ -71,7 +78,14 @@ def test_heightfield_and_sdf_static_colliders():
     c = Colliders()
     c.add_heightfield((-0.5, -0.5), 0.05, h, friction=0.3, name="terrain")
     obj = MPMObject("block", JELLY, Box((-0.05, 0.05, -0.05), (0.05, 0.15, 0.05)))
-    sim = MPMSimulator([obj], preset=TINY, colliders=c, fps=60, duration=0.3, bounds=((-0.5, -0.2, -0.5), (0.5, 0.5, 0.5)))
+    sim = MPMSimulator(
+        [obj],
+        preset=TINY,
+        colliders=c,
+        fps=60,
+        duration=0.3,
+        bounds=((-0.5, -0.2, -0.5), (0.5, 0.5, 0.5)),
+    )
     sim.run()
     dx = sim.plan().dx
     assert np.all(sim.x[:, 1] > 0.2 * sim.x[:, 0] - dx)
@@ -93,7 +107,9 @@ def test_moving_rigid_collider_pushes_and_impulse_balances_momentum():
     impulse the grid reports on the sphere is minus the momentum the block gained."""
     phi, origin, spacing = sdf_sphere(0.05, 0.01)
     c = Colliders()
-    k = c.add_sdf(phi, origin, spacing, position=(-0.12, 0.05, 0.05), velocity=(1.0, 0, 0), name="ball")
+    k = c.add_sdf(
+        phi, origin, spacing, position=(-0.12, 0.05, 0.05), velocity=(1.0, 0, 0), name="ball"
+    )
     T = 0.1
     times = np.array([0.0, T])
     poses = np.zeros((2, 1, 13))

@@ -35,7 +35,9 @@ def test_svd3_reconstructs_rotation_variant(trial):
         F[:, 2] = F[:, 1] * 0.5  # rank 2
     U, s, V = _svd(F)
     assert np.allclose(U @ np.diag(s) @ V.T, F, atol=1e-10)
-    assert np.allclose(U.T @ U, np.eye(3), atol=1e-10) and np.allclose(V.T @ V, np.eye(3), atol=1e-10)
+    assert np.allclose(U.T @ U, np.eye(3), atol=1e-10) and np.allclose(
+        V.T @ V, np.eye(3), atol=1e-10
+    )
     assert np.linalg.det(U) == pytest.approx(1.0) and np.linalg.det(V) == pytest.approx(1.0)
     assert s[0] >= s[1] >= abs(s[2]) - 1e-12
     assert np.sign(s[2]) == np.sign(np.linalg.det(F)) or abs(np.linalg.det(F)) < 1e-12
@@ -64,7 +66,9 @@ def test_kirchhoff_stress_is_energy_derivative(model, kirchhoff, energy):
                 Fp, Fm = F.copy(), F.copy()
                 Fp[i, j] += h
                 Fm[i, j] -= h
-                P[i, j] = (energy(Fp, *_svd(Fp), mu, lam) - energy(Fm, *_svd(Fm), mu, lam)) / (2 * h)
+                P[i, j] = (energy(Fp, *_svd(Fp), mu, lam) - energy(Fm, *_svd(Fm), mu, lam)) / (
+                    2 * h
+                )
         assert np.allclose(tau, P @ F.T, rtol=1e-5, atol=1e-3 * mu * 1e-3)
         # the shared dispatch gives the same thing
         tau2 = np.empty((3, 3))
@@ -104,7 +108,9 @@ def test_drucker_prager_cone_and_tension_tip():
     e = np.log(sig)
     tr = e.sum()
     assert tr < 0
-    assert np.linalg.norm(e - tr / 3) == pytest.approx(-(3 * lam + 2 * mu) / (2 * mu) * tr * a, rel=1e-9)
+    assert np.linalg.norm(e - tr / 3) == pytest.approx(
+        -(3 * lam + 2 * mu) / (2 * mu) * tr * a, rel=1e-9
+    )
     # tension: stress free (sig = 1) without cohesion
     sig = np.array([1.02, 1.01, 1.0])
     cm.return_drucker_prager(sig, 0.0, mu, lam, a, 0.0)
