@@ -25,6 +25,10 @@ from .materials import ElasticMaterial, JFluidMaterial
 from .presets import Preset, get_preset
 
 N_CHUNKS = 64  # fixed G2P split: reductions do not depend on the thread count
+# Below this many particles a substep runs on one thread: a parallel region costs more to
+# start than it saves (and on an oversubscribed machine it waits for a second core).
+# Results do not depend on the thread count, so this changes speed only.
+SERIAL_BELOW = 16384
 
 
 @dataclass
@@ -410,6 +414,16 @@ class MPMSimulator:
         pl = self.plan()
         if pl.domain is None:
             return np.zeros((0, 6))
+        if len(self.x) < SERIAL_BELOW and numba.get_num_threads() > 1:
+            n0 = numba.get_num_threads()
+            numba.set_num_threads(1)
+            try:
+                return self._substep(dt)
+            finally:
+                numba.set_num_threads(n0)
+        return self._substep(dt)
+
+    def _substep(self, dt: float) -> np.ndarray:
         d = self.domain
         t = self.dtype.type
         o = d.origin

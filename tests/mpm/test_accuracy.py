@@ -201,32 +201,29 @@ def test_gaussians_follow_a_homogeneous_deformation():
     assert np.allclose(Sg, A @ S0 @ A.T, atol=2e-3 * 9e-4)
 
 
-def _pile_angle(friction_angle):
+def _pile_angle(friction_angle, width=0.1, height=0.1, dx=0.005):
+    """A half column (symmetry wall at x = 0) of aspect ratio 1 on a rough ground,
+    quasi-2D (slip walls in z): its free corner slides off and leaves a slope."""
     sand = GranularMaterial(E=3e4, nu=0.3, rho=1500, friction_angle=friction_angle)
+    depth = 4 * dx
     c = Colliders()
     c.add_plane(
         (0, 0, 0), (0, 1, 0), friction=1.0, condition=BoundaryCondition.STICKY, name="ground"
     )
     c.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.SLIP, name="symmetry")
     c.add_plane((0, 0, 0), (0, 0, 1), condition=BoundaryCondition.SLIP, name="front")
-    c.add_plane((0, 0, 0.03), (0, 0, -1), condition=BoundaryCondition.SLIP, name="back")
-    obj = MPMObject("sand", sand, Box((0, 0, 0), (0.06, 0.18, 0.03)))
+    c.add_plane((0, 0, depth), (0, 0, -1), condition=BoundaryCondition.SLIP, name="back")
+    obj = MPMObject("sand", sand, Box((0, 0, 0), (width, height, depth)))
     sim = MPMSimulator(
-        [obj],
-        preset="draft",
-        colliders=c,
-        fps=20,
-        duration=1.2,
-        dx=0.006,
-        bounds=((0, 0, 0), (0.4, 0.2, 0.03)),
-    )
+        [obj], preset="draft", colliders=c, fps=20, duration=1.0, dx=dx,
+        bounds=((0, 0, 0), (4 * width, 1.2 * height, depth)),
+    )  # fmt: skip
     sim.run()
     x, y = sim.x[:, 0], sim.x[:, 1]
-    # surface height profile
-    bins = np.arange(0, x.max() + 0.006, 0.006)
-    h = np.array([y[(x >= a) & (x < a + 0.006)].max(initial=0) for a in bins])
+    bins = np.arange(0, x.max() + dx, dx)
+    h = np.array([y[(x >= a) & (x < a + dx)].max(initial=0) for a in bins])
     top = h.max()
-    sel = (h > 0.2 * top) & (h < 0.8 * top)
+    sel = (h > 0.15 * top) & (h < 0.85 * top)
     slope = np.polyfit(bins[sel], h[sel], 1)[0]
     return math.degrees(math.atan(-slope))
 
@@ -234,4 +231,5 @@ def _pile_angle(friction_angle):
 @pytest.mark.slow
 def test_sand_column_collapses_to_its_friction_angle():
     angle = _pile_angle(30.0)
+    print(f"angle of repose {angle:.1f} deg for a 30 deg friction angle")
     assert abs(angle - 30.0) <= 5.0

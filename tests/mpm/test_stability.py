@@ -193,7 +193,10 @@ def test_domain_covers_only_the_reachable_region_and_dx_follows_the_smallest_obj
     assert d.n_nodes == sim.grid[..., 0].size
 
 
-def test_bit_identical_for_any_thread_count():
+def test_bit_identical_for_any_thread_count(monkeypatch):
+    from solvers.mpm import simulator
+
+    monkeypatch.setattr(simulator, "SERIAL_BELOW", 0)  # really use the threads on a small scene
     obj = MPMObject(
         "cube",
         ElasticMaterial(E=1e4, nu=0.3, rho=1000),

@@ -1,0 +1,144 @@
+"""The speed/accuracy trade of the MPM presets, measured on the same scenes.
+
+For each preset (draft / standard / high) it runs
+  bar        a fixed-free elastic bar (L = 0.4 m, 0.2 x 0.2 m section, E = 1e3 Pa, nu = 0,
+             rho = 10) in its first axial mode: error of the measured frequency against
+             f1 = sqrt(E / rho) / (4 L);
+  drop       an elastic cube (0.2 m, E = 2e4 Pa, nu = 0.3, rho = 1000) falling 0.2 s, then
+             landing on a slip ground and settling for 0.6 s: free-fall error of the centre
+             of mass at 0.2 s against x0 + g t^2 / 2 (before impact), and the volume drift
+             |sum V0 J / sum V0 - 1| at the end;
+and prints the errors with the wall time of both scenes, as a markdown table, and saves
+a plot of error against wall time (benchmarks/mpm_tradeoff.png).
+
+Run:  python benchmarks/mpm_tradeoff.py [--presets draft,standard,high] [--periods 1.25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from solvers.colliders import BoundaryCondition, Colliders  # noqa: E402
+from solvers.mpm import PRESETS, Box, ElasticMaterial, MPMObject, MPMSimulator  # noqa: E402
+
+G = 9.81
+
+
+def bar_error(preset, periods: float, L=0.4, w=0.2, E=1e3, rho=10.0) -> tuple[float, float, int]:
+    c = math.sqrt(E / rho)
+    f1 = c / (4 * L)
+    walls = Colliders()
+    walls.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.STICKY, name="clamp")
+    obj = MPMObject("bar", ElasticMaterial(E=E, nu=0.0, rho=rho), Box((0, 0, 0), (L, w, w)))
+    fps = 40 * f1
+    sim = MPMSimulator(
+        [obj], preset=preset, colliders=walls, gravity=(0, 0, 0), fps=fps, duration=periods / f1
+    )
+    sim.plan()
+    X = sim.x[:, 0].copy()
+    sim.v[:, 0] = 0.005 * c * np.sin(np.pi * X / (2 * L))
+    tip = X > L - sim.plan().dx
+    t0 = time.perf_counter()
+    u = []
+    for _ in range(int(periods * 40)):
+        sim.advance_frame()
+        u.append((sim.x[tip, 0] - X[tip]).mean())
+    wall = time.perf_counter() - t0
+    u = np.array(u)
+    t = (np.arange(len(u)) + 1) / fps
+    s = np.sign(u)
+    i = np.nonzero(s[:-1] * s[1:] < 0)[0]
+    zc = t[i] - u[i] * (t[i + 1] - t[i]) / (u[i + 1] - u[i])
+    f = 1.0 / (2 * np.mean(np.diff(zc)))
+    return abs(f / f1 - 1), wall, len(sim.x)
+
+
+def drop_errors(preset) -> tuple[float, float, float, int]:
+    c = Colliders()
+    c.add_plane((0, 0, 0), (0, 1, 0), condition=BoundaryCondition.SLIP, name="ground")
+    y0 = 0.2 + 0.5 * G * 0.2**2 + 0.01
+    obj = MPMObject(
+        "cube",
+        ElasticMaterial(E=2e4, nu=0.3, rho=1000),
+        Box((0, y0 - 0.1, 0), (0.2, y0 + 0.1, 0.2)),
+    )
+    sim = MPMSimulator([obj], preset=preset, colliders=c, fps=50, duration=0.8)
+    sim.plan()
+    m = sim.mass
+    com0 = (m[:, None] * sim.x).sum(0) / m.sum()
+    t0 = time.perf_counter()
+    for _ in range(10):
+        sim.advance_frame()
+    com = (m[:, None] * sim.x).sum(0) / m.sum()
+    ff = abs(com[1] - (com0[1] - 0.5 * G * sim.time**2))
+    for _ in range(30):
+        sim.advance_frame()
+    wall = time.perf_counter() - t0
+    J = np.linalg.det(sim.F.astype(np.float64))
+    drift = abs((sim.vol0 * J).sum() / sim.vol0.sum() - 1)
+    return ff, drift, wall, len(sim.x)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--presets", default="draft,standard,high")
+    ap.add_argument("--periods", type=float, default=1.25)
+    ap.add_argument("--plot", default=str(ROOT / "benchmarks" / "mpm_tradeoff.png"))
+    args = ap.parse_args()
+    rows = []
+    for name in args.presets.split(","):
+        p = PRESETS[name]
+        fe, wb, nb = bar_error(p, args.periods)
+        ff, drift, wd, nd = drop_errors(p)
+        rows.append((name, fe, ff, drift, wb + wd, nb, nd))
+        print(f"{name}: bar {100 * fe:.2f}%  free fall {ff * 1e3:.3f} mm  volume drift {100 * drift:.3f}%  "
+              f"wall {wb + wd:.1f} s", flush=True)  # fmt: skip
+    print()
+    print(
+        "| preset | cells across | cfl / wave cfl | bar f1 error | free-fall error (0.2 s) | volume drift | wall time (both scenes) | particles (bar / drop) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for name, fe, ff, drift, wall, nb, nd in rows:
+        p = PRESETS[name]
+        print(f"| {name} | {p.cells_across} | {p.cfl} / {p.wave_cfl} | {100 * fe:.2f}% | {ff * 1e3:.3f} mm | "
+              f"{100 * drift:.3f}% | {wall:.1f} s | {nb:,} / {nd:,} |")  # fmt: skip
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        walls = [r[4] for r in rows]
+        for k, label in (
+            (1, "bar frequency error"),
+            (2, "free-fall error / 0.2 m"),
+            (3, "volume drift"),
+        ):
+            vals = [r[k] / (0.2 if k == 2 else 1.0) for r in rows]
+            ax.loglog(walls, vals, "o-", label=label)
+            for r, v in zip(rows, vals):
+                ax.annotate(r[0], (r[4], v), fontsize=7)
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel("relative error")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+        print(f"\nplot: {args.plot}")
+    except ImportError:
+        print("matplotlib not installed: no plot")
+
+
+if __name__ == "__main__":
+    main()
