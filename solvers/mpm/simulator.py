@@ -25,6 +25,10 @@ from .materials import ElasticMaterial, JFluidMaterial
 from .presets import Preset, get_preset
 
 N_CHUNKS = 64  # fixed G2P split: reductions do not depend on the thread count
+# Below this many particles a substep runs on one thread: a parallel region costs more to
+# start than it saves (and on an oversubscribed machine it waits for a second core).
+# Results do not depend on the thread count, so this changes speed only.
+SERIAL_BELOW = 16384
 
 
 @dataclass
@@ -384,6 +388,7 @@ class MPMSimulator:
         self.axis = int(np.argmax(ext))
         self.n_slabs = (domain.shape[self.axis] + K.SLAB_W - 1) // K.SLAB_W
         self.n_threads = numba.get_num_threads()
+        self.shape3 = np.asarray(domain.shape, np.int64)
         self.slab_of = np.zeros(n, np.int32)
         self.slab_start = np.zeros(self.n_slabs + 1, np.int64)
         self.order = np.zeros(n, np.int64)
@@ -409,6 +414,16 @@ class MPMSimulator:
         pl = self.plan()
         if pl.domain is None:
             return np.zeros((0, 6))
+        if len(self.x) < SERIAL_BELOW and numba.get_num_threads() > 1:
+            n0 = numba.get_num_threads()
+            numba.set_num_threads(1)
+            try:
+                return self._substep(dt)
+            finally:
+                numba.set_num_threads(n0)
+        return self._substep(dt)
+
+    def _substep(self, dt: float) -> np.ndarray:
         d = self.domain
         t = self.dtype.type
         o = d.origin
@@ -417,10 +432,12 @@ class MPMSimulator:
             self.colliders.set_poses(
                 self.moving, self.pose_track.sample(self.time + dt)[: len(self.moving)]
             )
-        K.bin_particles(
-            self.x, self.axis, o[self.axis], inv_dx, self.n_slabs, self.n_threads,
+        bad = K.bin_particles(
+            self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
             self.slab_of, self.slab_start, self.order, self.groups,
         )  # fmt: skip
+        if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
+            self._raise_bad(int(bad))
         K.clear_grid(self.grid)
         K.p2g(
             self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass, self.mpd,
@@ -447,28 +464,30 @@ class MPMSimulator:
         self._substep_in_frame += 1
         bad = self.chunk_bad[self.chunk_bad >= 0]
         if len(bad):
-            pidx = int(bad.min())
-            xp = self.x[pidx]
-            inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
-            what = (
-                "became NaN/inf"
-                if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp)))
-                else ("left the MPM grid" if not inside else "reached the grid's boundary layer")
-            )
-            if not np.all(np.isfinite(self.tau[pidx])) or not np.isfinite(self.Jp[pidx]):
-                what = "has a NaN/inf stress or plastic state"
-            raise SimulationError(
-                f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
-                f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
-                "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
-                solver="mpm",
-                frame=self.frame,
-                substep=self._substep_in_frame,
-                object=self._object_of(pidx),
-                particle=pidx,
-            )
+            self._raise_bad(int(bad.min()))
         self.last_impulses = imp
         return imp
+
+    def _raise_bad(self, pidx: int) -> None:
+        d = self.domain
+        xp = self.x[pidx]
+        inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
+        if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp))):
+            what = "became NaN/inf"
+        elif not (np.all(np.isfinite(self.tau[pidx])) and np.isfinite(self.Jp[pidx])):
+            what = "has a NaN/inf stress or plastic state"
+        else:
+            what = "left the MPM grid" if not inside else "reached the grid's boundary layer"
+        raise SimulationError(
+            f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
+            f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
+            "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
+            solver="mpm",
+            frame=self.frame,
+            substep=self._substep_in_frame,
+            object=self._object_of(pidx),
+            particle=pidx,
+        )
 
     def max_speed(self) -> float:
         return (
