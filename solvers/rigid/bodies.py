@@ -43,6 +43,9 @@ class Shape:
     bound_radius: float
     thickness: float
     grid: tuple[np.ndarray, np.ndarray, float] | None = None
+    n_static: int | None = None
+    """Only the first n_static particles meet static colliders (None: all). The set-back face
+    outlines only break SDF ties between bodies; a plane or field normal has no such tie."""
 
     @property
     def kind_name(self) -> str:
@@ -78,6 +81,7 @@ def _box_particles(h: np.ndarray, spacing: float | None) -> np.ndarray:
                     p[o[0]] = s1 * h[o[0]]
                     p[o[1]] = s2 * h[o[1]]
                     pts.append(p)
+    n_static = len(pts)
     for axis in range(3):
         o = [a for a in range(3) if a != axis]
         g = h[o] * (1.0 - FACE_INSET)
@@ -95,7 +99,7 @@ def _box_particles(h: np.ndarray, spacing: float | None) -> np.ndarray:
                 p[o[0]] = a
                 p[o[1]] = b
                 pts.append(p)
-    return np.array(pts, dtype=np.float64)
+    return np.array(pts, dtype=np.float64), n_static
 
 
 def sphere_shape(r: float) -> Shape:
@@ -107,9 +111,16 @@ def box_shape(half_extents, spacing: float | None = None) -> Shape:
     h = np.asarray(half_extents, dtype=np.float64).reshape(-1)
     if h.shape != (3,) or not (np.isfinite(h).all() and (h > 0).all()):
         raise ConfigError(f"box half_extents must be 3 numbers > 0, got {half_extents!r}")
-    pts = _box_particles(h, spacing) * (1.0 - INSET)
+    pts, n_static = _box_particles(h, spacing)
+    pts = pts * (1.0 - INSET)
     return Shape(
-        BOX, np.array([*h, 0.0]), pts, np.zeros(len(pts)), float(np.linalg.norm(h)), 2 * h.min()
+        BOX,
+        np.array([*h, 0.0]),
+        pts,
+        np.zeros(len(pts)),
+        float(np.linalg.norm(h)),
+        2 * h.min(),
+        n_static=n_static,
     )
 
 
@@ -134,6 +145,7 @@ def cylinder_shape(r: float, height: float, ring: int = 32) -> Shape:
         np.zeros(len(p)),
         math.hypot(r, hh),
         min(2 * r, 2 * hh),
+        n_static=len(ys) * ring,
     )
 
 

@@ -3,7 +3,7 @@
 Array layout (N bodies, P contact particles, C contact slots):
   S (N, 13)   state: p (COM, world) 0:3, q (wxyz) 3:7, v 7:10, w (world) 10:13
   F (N, 12)   floats: see the F_* columns
-  K (N, 3)    ints: shape kind, can_sleep, fixed
+  K (N, 4)    ints: shape kind, can_sleep, fixed, particles used against static colliders
   Ib, Ibinv (N, 3, 3)  inertia and its inverse about the COM, in the body frame
   ext (N, 6)  user force and torque (world)
   poff (N+1), ppos (P, 3), prad (P,)  contact particles in the COM frame, with radii
@@ -28,7 +28,7 @@ from solvers.rigid.sdf import SPHERE, body_sdf
 F_INVM, F_E, F_MUS, F_MUD, F_LD, F_AD, F_GS, F_RB, F_S0 = 0, 1, 2, 3, 4, 5, 6, 7, 8
 NF = 12
 # K columns
-K_KIND, K_SLEEP, K_FIXED = 0, 1, 2
+K_KIND, K_SLEEP, K_FIXED, K_NSTAT = 0, 1, 2, 3
 # cf columns
 C_N, C_T1, C_T2, C_RA, C_RB, C_VC = 0, 3, 6, 9, 12, 15
 (
@@ -279,12 +279,12 @@ def _narrow(a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, speed, c
 
 @njit(cache=True, nogil=True)
 def _static_contacts(
-    i, S, R, F, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
+    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
 ):
     C = ci.shape[0]
     px, py, pz = S[i, 0], S[i, 1], S[i, 2]
     reach = skin + speed * dt
-    for p in range(poff[i], poff[i + 1]):
+    for p in range(poff[i], poff[i] + K[i, K_NSTAT]):
         rx, ry, rz = ppos[p, 0], ppos[p, 1], ppos[p, 2]
         ox = R[i, 0, 0] * rx + R[i, 0, 1] * ry + R[i, 0, 2] * rz
         oy = R[i, 1, 0] * rx + R[i, 1, 1] * ry + R[i, 1, 2] * rz
@@ -767,6 +767,7 @@ def substep(
                 S,
                 R,
                 F,
+                K,
                 poff,
                 ppos,
                 prad,
