@@ -115,3 +115,16 @@ def test_sphere_rests_on_a_fixed_mesh_body_grid_sdf():
     run = w.run(60, 60)
     assert run.position[-1, 1, 1] == pytest.approx(0.15, abs=3e-3)  # on the mesh's top face
     assert math.isclose(run.position[-1, 1, 0], 0.1, abs_tol=1e-3)
+
+
+def test_grid_sdf_bodies_stack_on_each_other():
+    import trimesh
+
+    w = World(colliders=ground())
+    mesh = trimesh.creation.box((0.2, 0.1, 0.2))
+    w.add(Body.from_mesh(mesh, density=500.0, position=(0, 0.05, 0)))
+    w.add(Body.from_mesh(mesh, density=500.0, position=(0.03, 0.16, 0.02)))
+    w.add(Body.box((0.05, 0.05, 0.05), density=500.0, position=(0.0, 0.27, 0.0)))
+    run = w.run(90, 60)
+    np.testing.assert_allclose(run.position[-1, :, 1], [0.05, 0.15, 0.25], atol=3e-3)
+    assert np.abs(run.velocity[-1]).max() < 1e-2

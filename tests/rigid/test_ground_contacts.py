@@ -133,3 +133,57 @@ def test_heightfield_and_sdf_colliders():
     run = w.run(120, 60)
     # the ball rests on the SDF block's top (y = 0.1)
     assert run.position[-1, 0, 1] == pytest.approx(0.15, abs=2e-3)
+
+
+def test_sphere_rolls_down_an_incline_at_five_sevenths_g_sin():
+    theta = math.radians(20)
+    n = (-math.sin(theta), math.cos(theta), 0.0)
+    c = Colliders()
+    c.add_plane((0, 0, 0), n, friction=0.5)
+    w = World(colliders=c)
+    w.add(Body.sphere(0.1, mass=1.0, friction=0.5, position=np.array(n) * 0.1, can_sleep=False))
+    run = w.run(60, 60)
+    downhill = -np.array([math.cos(theta), math.sin(theta), 0.0])
+    s = (run.position[:, 0] - run.position[0, 0]) @ downhill
+    a = 5.0 / 7.0 * G * math.sin(theta)  # rolling without slipping (tan 20 < 3.5 mu)
+    assert s[-1] == pytest.approx(0.5 * a * run.times[-1] ** 2, rel=0.01)
+    # rolling: the contact point is at rest, v = w x r
+    v = run.velocity[-1, 0]
+    w_ = run.angular_velocity[-1, 0]
+    np.testing.assert_allclose(v + np.cross(w_, -0.1 * np.array(n)), 0.0, atol=1e-3)
+
+
+def test_tilted_box_lands_flat_and_particle_body_rests_on_ground():
+    w = World(colliders=ground())
+    q = (math.cos(0.3), math.sin(0.3) * 0.6, 0.0, math.sin(0.3) * 0.8)
+    w.add(
+        Body.box(
+            (0.1, 0.05, 0.08),
+            mass=1.0,
+            position=(0, 0.4, 0),
+            orientation=q,
+            angular_velocity=(1, 2, 0),
+        )
+    )
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-1, 1, size=(3000, 3)) * (0.1, 0.05, 0.1)  # a filled box of Gaussian centres
+    w.add(Body.from_particles(pts, masses=np.full(3000, 1 / 3000), position=(1, 0.3, 0)))
+    run = w.run(120, 60)
+    assert run.max_penetration.max() < 1e-3
+    up = run.orientation[-1, 0]
+    # one of the box's axes ends vertical, and its COM sits at that half extent
+    w_, x, y, z = up
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w_ * z), 2 * (x * z + w_ * y)],
+            [2 * (x * y + w_ * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w_ * x)],
+            [2 * (x * z - w_ * y), 2 * (y * z + w_ * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    k = int(np.argmax(np.abs(R[1])))
+    assert abs(R[1, k]) > 0.999
+    assert run.position[-1, 0, 1] == pytest.approx((0.1, 0.05, 0.08)[k], abs=1e-3)
+    # the particle body's hull bottom is at y = min(pts) below its COM
+    com_to_bottom = w.bodies[1].mass.com[1] - pts[:, 1].min()
+    assert run.position[-1, 1, 1] == pytest.approx(com_to_bottom, abs=3e-3)
+    assert np.abs(run.velocity[-1]).max() < 1e-2
