@@ -21,6 +21,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,6 +34,12 @@ ANCHOR = (
 )
 if not ANCHOR.exists():
     ANCHOR = Path("/work/shared/anchors/taichi_pbf3d.py")
+
+
+def box_for(side: int) -> tuple[float, float, float]:
+    """The anchor's 30 x 30 x 20 box, made taller where the side^3 block would not fit."""
+    top = side * 0.55 + 0.5 + 0.2
+    return (30.0, 30.0, 20.0) if top < 20.0 else (30.0, 30.0, 30.0)
 
 
 def worker(side: int, steps: int, reps: int) -> dict:
@@ -65,7 +72,7 @@ def worker(side: int, steps: int, reps: int) -> dict:
             [FluidVolume.points(p0)],
             material=mat,
             preset=preset,
-            domain=Domain((0, 0, 0), (30, 30, 20)),
+            domain=Domain((0, 0, 0), box_for(side)),
             gravity=(0, -9.8, 0),
         )
         s.plan(2, 60)
@@ -121,10 +128,20 @@ def run_taichi(side: int, threads: int, steps: int, reps: int) -> dict | None:
         import taichi  # noqa: F401
     except ImportError:
         return None
+    script = ANCHOR
+    if box_for(side) != (30.0, 30.0, 20.0):
+        # the anchor's box is 30 x 30 x 20; a 46^3 block needs a taller one, so run a copy with
+        # only that line changed (the kernels are untouched)
+        src = ANCHOR.read_text()
+        line = "boundary = (30.0, 30.0, 20.0)"
+        if line not in src:
+            raise RuntimeError(f"{ANCHOR} changed: cannot find {line!r}")
+        script = Path(tempfile.mkdtemp()) / "taichi_pbf3d_box.py"
+        script.write_text(src.replace(line, f"boundary = {box_for(side)}"))
     out = subprocess.run(
         [
             sys.executable,
-            str(ANCHOR),
+            str(script),
             "--side",
             str(side),
             "--threads",

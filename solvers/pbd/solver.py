@@ -220,6 +220,11 @@ class PBFSolver:
 
     def plan(self, n_frames: int, fps: float) -> Plan:
         """Validate the scene and size everything; raises InfeasibleSceneError before running."""
+        if self._allocated:
+            raise ConfigError(
+                f"PBFSolver {self.name!r} already runs (t={self.t:g} s); plan() sizes a fresh run, so"
+                " build a new PBFSolver for another one"
+            )
         if int(n_frames) != n_frames or n_frames < 1:
             raise ConfigError(f"n_frames must be a positive integer, got {n_frames!r}")
         if not (fps > 0 and math.isfinite(fps)):
@@ -701,7 +706,7 @@ class PBFSolver:
 
     def frames(self, n_frames: int, fps: float) -> Iterator[Frame]:
         """Frame 0 is the initial state (t=0); frame k is t = k / fps."""
-        self.plan(n_frames, fps)
+        self.plan(n_frames, fps)  # refuses a solver that already ran
         self._allocate()
         yield Frame(0, self.t, self.positions, self.velocities, self.diagnostics())
         for _ in range(n_frames - 1):

@@ -110,6 +110,18 @@ def test_frames_run_and_ids():
     assert step.max() < 1.2 * max(f.diagnostics.max_speed for f in fr) / 30
 
 
+def test_a_solver_runs_once():
+    s = PBFSolver(
+        [FluidVolume.box((0, 0, 0), (0.06, 0.06, 0.06))],
+        preset="draft",
+        particle_radius=0.005,
+        domain=TANK,
+    )
+    s.run(2, 30)
+    with pytest.raises(ConfigError, match="already runs"):
+        s.run(2, 30)
+
+
 def test_lockstep_substeps_equal_a_frame():
     def mk():
         return PBFSolver(
