@@ -8,9 +8,9 @@ only small :class:`TaskResult` records; data flows through the store.
 
 from __future__ import annotations
 
-import resource
 import socket
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Iterable, Mapping, Sequence
@@ -80,6 +80,36 @@ def error_record(exc: BaseException, node: str) -> dict[str, Any]:
     return rec
 
 
+class RssSampler:
+    """The process's peak resident memory while a node runs (sampled every 10 ms).
+
+    Process-wide: with several Dask threads in one process it includes their nodes
+    too, so it is an upper bound; with one thread per process it is the node's peak.
+    """
+
+    def __init__(self, interval_s: float = 0.01) -> None:
+        import psutil
+
+        self._proc = psutil.Process()
+        self.interval_s = interval_s
+        self.before = self.peak = self._proc.memory_info().rss
+        self._stop = threading.Event()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self.peak = max(self.peak, self._proc.memory_info().rss)
+
+    def __enter__(self) -> RssSampler:
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._proc.memory_info().rss)
+
+
 def seed_of(key: str) -> int:
     """A 63-bit seed derived from a key (the only randomness a node may use)."""
     return int(key[:16], 16) & ((1 << 63) - 1)
@@ -128,14 +158,15 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
             scene_dir=Path(spec.scene_dir),
             key=spec.key,
             seed=seed_of(spec.key),
-            store=str(store.root),
+            store=store.url,
             files_dir=files_dir,
             numba_threads=spec.numba_threads,
         )
         try:
             apply_numba_threads(spec.numba_threads)
             t0 = time.perf_counter()
-            out = spec.node(ctx, **inputs, **spec.params)
+            with RssSampler() as rss:
+                out = spec.node(ctx, **inputs, **spec.params)
             art = out if isinstance(out, Artifact) else Artifact(out)
             ds = art.dataset()
             wall = time.perf_counter() - t0
@@ -153,7 +184,8 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
                 "inputs": {a: {"node": s.node.name, "key": s.key} for a, s in spec.inputs.items()},
                 "libs": spec.parts["libs"],
                 "wall_time_s": wall,
-                "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+                "rss_before_bytes": rss.before,
+                "peak_rss_bytes": rss.peak,
                 "host": socket.gethostname(),
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "numba_threads": spec.numba_threads,
@@ -317,7 +349,7 @@ def plan(
                 continue
             try:
                 kwargs, keyed = _resolve_params(scene, node)
-            except (ConfigError, UnhashableValueError) as exc:
+            except (ConfigError, UnhashableValueError, OSError) as exc:
                 sp.stages[node.name] = StageRecord(
                     node.name, None, StageStatus.FAILED, error=error_record(exc, node.name)
                 )
@@ -346,7 +378,7 @@ def plan(
                 kwargs,
                 parts_json,
                 {arg: specs[up] for arg, up in node.inputs.items()},
-                str(store.root),
+                store.url,
                 numba_threads,
             )
             specs[node.name] = spec
@@ -417,9 +449,28 @@ class Progress:
             )
 
 
+# Imported lazily *inside* tasks by the engine or by xarray's to_zarr (which probes
+# dask.distributed for its lock). Two threads importing them at once can hit Python's
+# "partially initialized module" error on their circular imports, so the scheduling
+# thread imports them before any task starts.
+_TASK_IMPORTS = ("numba", "dask.array", "dask.distributed", "xarray", "zarr")
+
+
+def _preimport() -> None:
+    import importlib
+
+    for name in _TASK_IMPORTS:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            pass
+
+
 def _execute_local(plan: Plan, threads: int, on_result) -> None:
     import dask
     from dask.callbacks import Callback
+
+    _preimport()
 
     graph = {tk: (run_task, spec, *plan.deps[tk]) for tk, spec in plan.tasks.items()}
 
@@ -589,6 +640,7 @@ def build(
             if progress:
                 print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
             try:
+                client.run(_preimport)  # same import race inside multi-threaded workers
                 _execute_distributed(the_plan, client, rec.on_result)
             finally:
                 client.close()
@@ -623,7 +675,7 @@ def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -
     if rec is None:
         from .index import scenes as _scenes
 
-        raise KeyError(f"scene {scene!r} is not in store {store.root}; built: {_scenes(store)}")
+        raise KeyError(f"scene {scene!r} is not in store {store.url}; built: {_scenes(store)}")
     out = {}
     for stage, st in rec["stages"].items():
         if st["status"] != StageStatus.OK.value:

@@ -7,13 +7,14 @@ an inter-process lock, so two builds of one store never lose a scene's record.
 from __future__ import annotations
 
 import json
-import os
+import sys
 import time
-import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
+
+from solvers.errors import ConfigError
 
 from .store import ArtifactStore, to_jsonable
 
@@ -53,21 +54,30 @@ class StageRecord:
         }
 
 
-def _path(store: ArtifactStore, scene: str):
-    return store.root / INDEX_DIR / f"{scene}.json"
-
-
 def read_index(store: ArtifactStore, scene: str) -> dict[str, Any] | None:
-    """A scene's index as stored, or None if the scene was never built."""
+    """A scene's index as stored, or None if the scene was never built.
+
+    An unreadable index (edited by hand, a disk error) is kept aside as
+    ``<scene>.json.unreadable`` with a warning, and the scene counts as not built: its
+    artifacts are still there, so the next build resolves it again from cache hits.
+    """
+    rel = f"{INDEX_DIR}/{scene}.json"
+    text = store.read_text(rel)
+    if text is None:
+        return None
     try:
-        return json.loads(_path(store, scene).read_text())
-    except FileNotFoundError:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        store.write_text(f"{rel}.unreadable", text)
+        print(
+            f"cp4d: warning: index of scene {scene!r} is unreadable ({exc}); kept as {rel}.unreadable",
+            file=sys.stderr,
+        )
         return None
 
 
 def scenes(store: ArtifactStore) -> list[str]:
-    d = store.root / INDEX_DIR
-    return sorted(p.stem for p in d.glob("*.json")) if d.is_dir() else []
+    return store.list_names(INDEX_DIR, ".json")
 
 
 def scene_status(record: Mapping[str, Any]) -> str:
@@ -88,8 +98,6 @@ def update_index(
     error: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Merge this build's stage records into the scene's index (other stages are kept)."""
-    path = _path(store, scene)
-    path.parent.mkdir(parents=True, exist_ok=True)
     with store.lock(f"index-{scene}"):
         record = read_index(store, scene) or {"scene": scene, "stages": {}}
         record.update(
@@ -102,9 +110,7 @@ def update_index(
             for name, st in stages.items():
                 record["stages"][name] = st.to_json()
         record["status"] = scene_status(record)
-        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
-        tmp.write_text(json.dumps(record, indent=1))
-        os.replace(tmp, path)
+        store.write_text(f"{INDEX_DIR}/{scene}.json", json.dumps(record, indent=1))
     return record
 
 
@@ -112,7 +118,15 @@ def referenced(store: ArtifactStore) -> set[tuple[str, str]]:
     """Every (node, key) that some scene index points to."""
     out = set()
     for name in scenes(store):
-        rec = read_index(store, name) or {}
+        text = store.read_text(f"{INDEX_DIR}/{name}.json") or "{}"
+        try:
+            rec = json.loads(text)
+        except json.JSONDecodeError as exc:
+            # Never guess what an unreadable index referenced: gc would delete its data.
+            raise ConfigError(
+                f"index of scene {name!r} is unreadable ({exc}); rebuild that scene (or "
+                f"remove {INDEX_DIR}/{name}.json) before collecting garbage"
+            ) from exc
         for st in rec.get("stages", {}).values():
             if st.get("key"):
                 out.add((st["node"], st["key"]))

@@ -41,13 +41,26 @@ def constants(dtype) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def bin_particles(x, axis, origin, inv_dx, n_slabs, n_threads, slab_of, slab_start, order, groups):
+def bin_particles(
+    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups
+):
     """Stable counting sort of particles into slabs; groups[c, t] splits colour c's slab
-    list (slabs c, c + 2, ...) into n_threads runs of about equal particle count."""
+    list (slabs c, c + 2, ...) into n_threads runs of about equal particle count.
+
+    Returns the first particle whose stencil is not inside the grid (or is not finite),
+    -1 if none: P2G must not run then (it would write out of bounds).
+    """
     n = x.shape[0]
     counts = np.zeros(n_slabs, dtype=np.int64)
+    bad = -1
     for p in range(n):
-        b = int(math.floor((x[p, axis] - origin) * inv_dx - 0.5))
+        if bad < 0:
+            for a in range(3):
+                y = (x[p, a] - origin3[a]) * inv_dx - 0.5
+                if not (y >= 0.0 and y < shape3[a] - 2):
+                    bad = p
+        yb = (x[p, axis] - origin3[axis]) * inv_dx - 0.5
+        b = int(math.floor(yb)) if math.isfinite(yb) else 0
         s = b // SLAB_W
         if s < 0:
             s = 0
@@ -79,6 +92,7 @@ def bin_particles(x, axis, origin, inv_dx, n_slabs, n_threads, slab_of, slab_sta
         while t <= n_threads:
             groups[c, t] = nu
             t += 1
+    return bad
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
@@ -230,7 +244,7 @@ def grid_update_box(grid, dt, gx, gy, gz, bound):
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt):
+def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work):
     """F_trial = (I + dt C) F, return mapping, Kirchhoff stress of the new F_E."""
     row = mat[p]
     model = int(mp[row, cm.COL_ELASTIC])
@@ -243,7 +257,7 @@ def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt):
             for k in range(3):
                 s += ((1.0 if i == k else 0.0) + dt * C[p, i, k]) * F[p, k, j]
             Ft[i, j] = s
-    cm.svd3(Ft, U, sig, V)
+    cm.svd3(Ft, U, sig, V, work)
     plastic = int(mp[row, cm.COL_PLASTIC])
     mu = mp[row, cm.COL_MU]
     lam = mp[row, cm.COL_LAM]
@@ -290,6 +304,7 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
         V = np.empty((3, 3))
         tt = np.empty((3, 3))
         sig = np.empty(3)
+        work = np.empty((3, 3, 3))
         vm = 0.0
         bad = -1
         for p in range(lo, hi):
@@ -338,7 +353,7 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
             x[p, 0] += dt * v[p, 0]
             x[p, 1] += dt * v[p, 1]
             x[p, 2] += dt * v[p, 2]
-            _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt)
+            _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
             sp = v0 * v0 + v1 * v1 + v2 * v2
             if sp > vm:
                 vm = sp
@@ -371,6 +386,7 @@ def stress_from_state(F, tau, Jp, mat, mp):
     tt = np.empty((3, 3))
     sig = np.empty(3)
     Fp = np.empty((3, 3))
+    work = np.empty((3, 3, 3))
     for p in range(F.shape[0]):
         row = mat[p]
         model = int(mp[row, cm.COL_ELASTIC])
@@ -379,7 +395,7 @@ def stress_from_state(F, tau, Jp, mat, mp):
         for i in range(3):
             for j in range(3):
                 Fp[i, j] = F[p, i, j]
-        cm.svd3(Fp, U, sig, V)
+        cm.svd3(Fp, U, sig, V, work)
         mu = mp[row, cm.COL_MU]
         lam = mp[row, cm.COL_LAM]
         if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
@@ -400,6 +416,7 @@ def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
     V = np.empty((3, 3))
     sig = np.empty(3)
     Fp = np.empty((3, 3))
+    work = np.empty((3, 3, 3))
     ke = pe = ee = px = py = pz = 0.0
     jmin = np.inf
     jmax = -np.inf
@@ -419,7 +436,7 @@ def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
             for i in range(3):
                 for j in range(3):
                     Fp[i, j] = F[p, i, j]
-            cm.svd3(Fp, U, sig, V)
+            cm.svd3(Fp, U, sig, V, work)
             J = sig[0] * sig[1] * sig[2]
             mu = mp[row, cm.COL_MU]
             lam = mp[row, cm.COL_LAM]

@@ -25,6 +25,10 @@ from .materials import ElasticMaterial, JFluidMaterial
 from .presets import Preset, get_preset
 
 N_CHUNKS = 64  # fixed G2P split: reductions do not depend on the thread count
+# Below this many particles a substep runs on one thread: a parallel region costs more to
+# start than it saves (and on an oversubscribed machine it waits for a second core).
+# Results do not depend on the thread count, so this changes speed only.
+SERIAL_BELOW = 16384
 
 
 @dataclass
@@ -167,7 +171,8 @@ class MPMSimulator:
     grid must cover (s). dtype: float64 (default) or float32 (state arrays; the speed
     benchmark uses float32 like Taichi). dx / bounds: override the planned dx / cut the
     domain to a box (lo, hi). on_collider_overlap: "error" (default) or "remove" particles
-    that start inside a collider.
+    that start inside a collider. domain: an exact grid (Domain) instead of the planned one
+    (benchmarks); particles outside it are an error.
     """
 
     def __init__(
@@ -184,6 +189,7 @@ class MPMSimulator:
         pose_track: PoseTrack | None = None,
         moving: Sequence[int] = (),
         on_collider_overlap: str = "error",
+        domain: Domain | None = None,
     ) -> None:
         self.objects = list(objects)
         names = [o.name for o in self.objects]
@@ -213,6 +219,7 @@ class MPMSimulator:
                 f"on_collider_overlap={on_collider_overlap!r} must be 'error' or 'remove'"
             )
         self.on_collider_overlap = on_collider_overlap
+        self.domain_override = domain
         self._plan: Plan | None = None
         self.time = 0.0
         self.frame = 0
@@ -296,7 +303,20 @@ class MPMSimulator:
                 if limits is None
                 else (np.maximum(limits[0], blo), np.minimum(limits[1], bhi))
             )
-        domain = plan_domain(boxes, obj_vels, self.gravity, self.duration, dx, p.bound, limits)
+        if self.domain_override is not None:
+            domain = self.domain_override
+            dx = domain.dx
+            lo = domain.origin + 0.5 * dx
+            hi = domain.upper - 1.5 * dx
+            out = np.nonzero(~np.all((x >= lo) & (x < hi), axis=1))[0]
+            if len(out):
+                raise ConfigError(
+                    f"object {self._object_of(int(out[0]), slices)!r}: {len(out)} particles lie outside the "
+                    f"given domain {domain.origin.tolist()} .. {domain.upper.tolist()} (first at "
+                    f"{x[out[0]].round(4).tolist()}); enlarge the domain or leave domain=None to plan it"
+                )
+        else:
+            domain = plan_domain(boxes, obj_vels, self.gravity, self.duration, dx, p.bound, limits)
         if domain.n_nodes > p.max_grid_nodes:
             raise InfeasibleSceneError(
                 f"the MPM grid for objects {[o.name for o in self.objects]} needs {domain.n_nodes:,} nodes "
@@ -368,6 +388,7 @@ class MPMSimulator:
         self.axis = int(np.argmax(ext))
         self.n_slabs = (domain.shape[self.axis] + K.SLAB_W - 1) // K.SLAB_W
         self.n_threads = numba.get_num_threads()
+        self.shape3 = np.asarray(domain.shape, np.int64)
         self.slab_of = np.zeros(n, np.int32)
         self.slab_start = np.zeros(self.n_slabs + 1, np.int64)
         self.order = np.zeros(n, np.int64)
@@ -393,6 +414,16 @@ class MPMSimulator:
         pl = self.plan()
         if pl.domain is None:
             return np.zeros((0, 6))
+        if len(self.x) < SERIAL_BELOW and numba.get_num_threads() > 1:
+            n0 = numba.get_num_threads()
+            numba.set_num_threads(1)
+            try:
+                return self._substep(dt)
+            finally:
+                numba.set_num_threads(n0)
+        return self._substep(dt)
+
+    def _substep(self, dt: float) -> np.ndarray:
         d = self.domain
         t = self.dtype.type
         o = d.origin
@@ -401,10 +432,12 @@ class MPMSimulator:
             self.colliders.set_poses(
                 self.moving, self.pose_track.sample(self.time + dt)[: len(self.moving)]
             )
-        K.bin_particles(
-            self.x, self.axis, o[self.axis], inv_dx, self.n_slabs, self.n_threads,
+        bad = K.bin_particles(
+            self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
             self.slab_of, self.slab_start, self.order, self.groups,
         )  # fmt: skip
+        if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
+            self._raise_bad(int(bad))
         K.clear_grid(self.grid)
         K.p2g(
             self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass, self.mpd,
@@ -431,28 +464,30 @@ class MPMSimulator:
         self._substep_in_frame += 1
         bad = self.chunk_bad[self.chunk_bad >= 0]
         if len(bad):
-            pidx = int(bad.min())
-            xp = self.x[pidx]
-            inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
-            what = (
-                "became NaN/inf"
-                if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp)))
-                else ("left the MPM grid" if not inside else "reached the grid's boundary layer")
-            )
-            if not np.all(np.isfinite(self.tau[pidx])) or not np.isfinite(self.Jp[pidx]):
-                what = "has a NaN/inf stress or plastic state"
-            raise SimulationError(
-                f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
-                f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
-                "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
-                solver="mpm",
-                frame=self.frame,
-                substep=self._substep_in_frame,
-                object=self._object_of(pidx),
-                particle=pidx,
-            )
+            self._raise_bad(int(bad.min()))
         self.last_impulses = imp
         return imp
+
+    def _raise_bad(self, pidx: int) -> None:
+        d = self.domain
+        xp = self.x[pidx]
+        inside = bool(np.all(xp >= d.origin) and np.all(xp <= d.upper))
+        if not (np.all(np.isfinite(self.v[pidx])) and np.all(np.isfinite(xp))):
+            what = "became NaN/inf"
+        elif not (np.all(np.isfinite(self.tau[pidx])) and np.isfinite(self.Jp[pidx])):
+            what = "has a NaN/inf stress or plastic state"
+        else:
+            what = "left the MPM grid" if not inside else "reached the grid's boundary layer"
+        raise SimulationError(
+            f"MPM particle {what} at x={np.asarray(xp, float).round(4).tolist()} "
+            f"(grid {d.origin.round(3).tolist()} .. {d.upper.round(3).tolist()}): lower the time step "
+            "(finer preset), check the material, or give the domain more room (bounds=, duration=)",
+            solver="mpm",
+            frame=self.frame,
+            substep=self._substep_in_frame,
+            object=self._object_of(pidx),
+            particle=pidx,
+        )
 
     def max_speed(self) -> float:
         return (

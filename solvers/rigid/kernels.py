@@ -3,7 +3,7 @@
 Array layout (N bodies, P contact particles, C contact slots):
   S (N, 13)   state: p (COM, world) 0:3, q (wxyz) 3:7, v 7:10, w (world) 10:13
   F (N, 12)   floats: see the F_* columns
-  K (N, 3)    ints: shape kind, can_sleep, fixed
+  K (N, 4)    ints: shape kind, can_sleep, fixed, particles used against static colliders
   Ib, Ibinv (N, 3, 3)  inertia and its inverse about the COM, in the body frame
   ext (N, 6)  user force and torque (world)
   poff (N+1), ppos (P, 3), prad (P,)  contact particles in the COM frame, with radii
@@ -28,7 +28,7 @@ from solvers.rigid.sdf import SPHERE, body_sdf
 F_INVM, F_E, F_MUS, F_MUD, F_LD, F_AD, F_GS, F_RB, F_S0 = 0, 1, 2, 3, 4, 5, 6, 7, 8
 NF = 12
 # K columns
-K_KIND, K_SLEEP, K_FIXED = 0, 1, 2
+K_KIND, K_SLEEP, K_FIXED, K_NSTAT = 0, 1, 2, 3
 # cf columns
 C_N, C_T1, C_T2, C_RA, C_RB, C_VC = 0, 3, 6, 9, 12, 15
 (
@@ -279,12 +279,12 @@ def _narrow(a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, speed, c
 
 @njit(cache=True, nogil=True)
 def _static_contacts(
-    i, S, R, F, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
+    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
 ):
     C = ci.shape[0]
     px, py, pz = S[i, 0], S[i, 1], S[i, 2]
     reach = skin + speed * dt
-    for p in range(poff[i], poff[i + 1]):
+    for p in range(poff[i], poff[i] + K[i, K_NSTAT]):
         rx, ry, rz = ppos[p, 0], ppos[p, 1], ppos[p, 2]
         ox = R[i, 0, 0] * rx + R[i, 0, 1] * ry + R[i, 0, 2] * rz
         oy = R[i, 1, 0] * rx + R[i, 1, 1] * ry + R[i, 1, 2] * rz
@@ -484,6 +484,10 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         cf[c, C_BNC] = 1.0 if bouncing else 0.0
         if bouncing:
             tgt = max(tgt, -cf[c, C_E] * vn)
+            # time of impact within the substep: the body meets the surface at phi / |vn| and
+            # leaves at e |vn|; the velocity jump alone would move it (1 + e) phi too far out
+            # (or, from an overlap, too little), so the split pass moves it by -(1 + e) phi
+            cf[c, C_PTGT] = -(1.0 + cf[c, C_E]) * phi / dt
         cf[c, C_TGT] = tgt
         vtx = vx - vn * nx
         vty = vy - vn * ny
@@ -648,7 +652,8 @@ def solve_push(PV, im, Iw, ci, cf, nc, prm, grav):
     for _ in range(iters):
         worst = 0.0
         for c in range(nc):
-            if cf[c, C_PTGT] <= 0.0 and cf[c, C_JP] == 0.0:
+            bnc = cf[c, C_BNC] != 0.0
+            if cf[c, C_PTGT] <= 0.0 and cf[c, C_JP] == 0.0 and not bnc:
                 continue
             a = ci[c, 0]
             b = ci[c, 1]
@@ -658,7 +663,9 @@ def solve_push(PV, im, Iw, ci, cf, nc, prm, grav):
             if b < 0:  # _relvel subtracts the collider's velocity; pseudo-velocities have none
                 vn += cf[c, C_VC] * nx + cf[c, C_VC + 1] * ny + cf[c, C_VC + 2] * nz
             jo = cf[c, C_JP]
-            jp = max(jo + cf[c, C_KN] * (cf[c, C_PTGT] - vn), 0.0)
+            jp = jo + cf[c, C_KN] * (cf[c, C_PTGT] - vn)
+            if not bnc:
+                jp = max(jp, 0.0)
             cf[c, C_JP] = jp
             if jp != jo:
                 _impulse(PV, im, Iw, ci, cf, c, C_N, jp - jo)
@@ -760,6 +767,7 @@ def substep(
                 S,
                 R,
                 F,
+                K,
                 poff,
                 ppos,
                 prad,
@@ -974,3 +982,195 @@ def advance(
     out[2] = n_sub
     out[3] = maxc
     out[4] = maxpen
+
+
+STATUS_BUDGET = 3
+
+
+@njit(cache=True, nogil=True)
+def substeps_for_frame(frame_dt, max_dt, limit, grav, S, F, K, sleep):
+    """(n, fastest body): dt <= max_dt and no point of an awake body moves more than
+    `limit` per substep, counting the speed gravity adds over the frame."""
+    g = math.sqrt(grav[0] ** 2 + grav[1] ** 2 + grav[2] ** 2)
+    vmax = 0.0
+    imax = 0
+    for i in range(S.shape[0]):
+        if sleep[i] != 0:
+            continue
+        v = math.sqrt(S[i, 7] ** 2 + S[i, 8] ** 2 + S[i, 9] ** 2)
+        v += math.sqrt(S[i, 10] ** 2 + S[i, 11] ** 2 + S[i, 12] ** 2) * F[i, F_RB]
+        if K[i, K_FIXED] == 0:
+            v += abs(F[i, F_GS]) * g * frame_dt
+        if v > vmax:
+            vmax = v
+            imax = i
+    n = max(int(math.ceil(frame_dt / max_dt - 1e-9)), 1)
+    if vmax > 0.0:
+        n = max(n, int(math.ceil(vmax * frame_dt / limit - 1e-9)))
+    return n, imax
+
+
+@njit(cache=True, nogil=True)
+def run_frames(
+    f0,
+    n_frames,
+    frame_dt,
+    max_dt,
+    limit,
+    max_sub,
+    grav,
+    prm,
+    S,
+    F,
+    K,
+    Ib,
+    Ibinv,
+    ext,
+    sleep,
+    sleep_t,
+    poff,
+    ppos,
+    prad,
+    gmeta,
+    gdata,
+    planes,
+    fields,
+    cdata,
+    cposes,
+    R,
+    Iw,
+    im,
+    ci,
+    cf,
+    ncount,
+    pkey,
+    pimp,
+    warm,
+    o_state,
+    o_count,
+    o_sleep,
+    o_pen,
+    o_nsub,
+    status,
+):
+    """Frames f0+1..n_frames in one call, written to o_*[f]. status: code, frame, body,
+    substep, substeps wanted. On overflow the state is restored to the frame's start."""
+    N = S.shape[0]
+    S0 = np.empty_like(S)
+    sl0 = np.empty_like(sleep)
+    st0 = np.empty_like(sleep_t)
+    w0 = np.empty_like(warm)
+    track = np.zeros((1, N, 13))
+    out = np.zeros(5)
+    for f in range(f0 + 1, n_frames + 1):
+        n, imax = substeps_for_frame(frame_dt, max_dt, limit, grav, S, F, K, sleep)
+        if n > max_sub:
+            status[0] = STATUS_BUDGET
+            status[1] = f
+            status[2] = imax
+            status[4] = n
+            return
+        S0[:] = S
+        sl0[:] = sleep
+        st0[:] = sleep_t
+        w0[:] = warm
+        advance(
+            n,
+            frame_dt / n,
+            grav,
+            prm,
+            S,
+            F,
+            K,
+            Ib,
+            Ibinv,
+            ext,
+            sleep,
+            sleep_t,
+            poff,
+            ppos,
+            prad,
+            gmeta,
+            gdata,
+            planes,
+            fields,
+            cdata,
+            cposes,
+            R,
+            Iw,
+            im,
+            ci,
+            cf,
+            ncount,
+            pkey,
+            pimp,
+            warm,
+            track,
+            False,
+            out,
+        )
+        if out[0] != STATUS_OK:
+            status[0] = out[0]
+            status[1] = f
+            status[2] = out[1]
+            status[3] = out[2]
+            if out[0] == STATUS_OVERFLOW:
+                S[:] = S0
+                sleep[:] = sl0
+                sleep_t[:] = st0
+                warm[:] = 0.0
+            return
+        o_state[f] = S
+        o_count[f] = ncount
+        for i in range(N):
+            o_sleep[f, i] = sleep[i] != 0
+        o_pen[f] = out[4]
+        o_nsub[f] = n
+    status[0] = STATUS_OK
+    status[1] = n_frames
+
+
+@njit(cache=True, nogil=True)
+def diagnostics(states, mass, Ib, gscale, grav, out_ke, out_pe, out_lin, out_ang):
+    """Energies and momenta of the dynamic bodies (mass > 0) for states (T, N, 13)."""
+    T, N = states.shape[0], states.shape[1]
+    R = np.empty((N, 3, 3))
+    for t in range(T):
+        ke = 0.0
+        pe = 0.0
+        lx = ly = lz = 0.0
+        ax = ay = az = 0.0
+        for i in range(N):
+            m = mass[i]
+            if m <= 0.0:
+                continue
+            s = states[t]
+            quat_to_matrix(s, i, R)
+            # L_spin = R Ib R^T w
+            b0 = R[i, 0, 0] * s[i, 10] + R[i, 1, 0] * s[i, 11] + R[i, 2, 0] * s[i, 12]
+            b1 = R[i, 0, 1] * s[i, 10] + R[i, 1, 1] * s[i, 11] + R[i, 2, 1] * s[i, 12]
+            b2 = R[i, 0, 2] * s[i, 10] + R[i, 1, 2] * s[i, 11] + R[i, 2, 2] * s[i, 12]
+            c0 = Ib[i, 0, 0] * b0 + Ib[i, 0, 1] * b1 + Ib[i, 0, 2] * b2
+            c1 = Ib[i, 1, 0] * b0 + Ib[i, 1, 1] * b1 + Ib[i, 1, 2] * b2
+            c2 = Ib[i, 2, 0] * b0 + Ib[i, 2, 1] * b1 + Ib[i, 2, 2] * b2
+            sx = R[i, 0, 0] * c0 + R[i, 0, 1] * c1 + R[i, 0, 2] * c2
+            sy = R[i, 1, 0] * c0 + R[i, 1, 1] * c1 + R[i, 1, 2] * c2
+            sz = R[i, 2, 0] * c0 + R[i, 2, 1] * c1 + R[i, 2, 2] * c2
+            vx, vy, vz = s[i, 7], s[i, 8], s[i, 9]
+            px, py, pz = s[i, 0], s[i, 1], s[i, 2]
+            ke += 0.5 * m * (vx * vx + vy * vy + vz * vz) + 0.5 * (b0 * c0 + b1 * c1 + b2 * c2)
+            pe -= m * gscale[i] * (px * grav[0] + py * grav[1] + pz * grav[2])
+            lx += m * vx
+            ly += m * vy
+            lz += m * vz
+            ax += m * (py * vz - pz * vy) + sx
+            ay += m * (pz * vx - px * vz) + sy
+            az += m * (px * vy - py * vx) + sz
+        out_ke[t] = ke
+        out_pe[t] = pe
+        out_lin[t, 0] = lx
+        out_lin[t, 1] = ly
+        out_lin[t, 2] = lz
+        out_ang[t, 0] = ax
+        out_ang[t, 1] = ay
+        out_ang[t, 2] = az

@@ -65,6 +65,10 @@ def _density_or_mass(volume: float, density: float | None, mass: float | None) -
 
 def mass_from_particles(points, masses) -> MassProperties:
     """The paper's particle sums: com = sum m r / M, I = sum m (|r|^2 1 - r r^T)."""
+    return MassProperties(*_particle_sums(points, masses))
+
+
+def _particle_sums(points, masses):
     x = np.asarray(points, dtype=np.float64)
     m = np.broadcast_to(np.asarray(masses, dtype=np.float64), x.shape[:1])
     if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] < 1:
@@ -76,13 +80,13 @@ def mass_from_particles(points, masses) -> MassProperties:
     r = x - com
     r2 = (r * r).sum(1)
     inertia = np.eye(3) * float((m * r2).sum()) - np.einsum("p,pi,pj->ij", m, r, r)
-    return MassProperties(M, com, inertia)
+    return M, com, inertia
 
 
 def mass_from_gaussians(means, covariances, masses) -> MassProperties:
     """Particle sums plus each Gaussian's own spread: a Gaussian of covariance Sigma has
     second moment m Sigma about its mean, so it adds m (tr(Sigma) 1 - Sigma)."""
-    base = mass_from_particles(means, masses)
+    M, com, inertia = _particle_sums(means, masses)
     cov = np.asarray(covariances, dtype=np.float64)
     x = np.asarray(means, dtype=np.float64)
     if cov.shape != (x.shape[0], 3, 3):
@@ -90,7 +94,29 @@ def mass_from_gaussians(means, covariances, masses) -> MassProperties:
     m = np.broadcast_to(np.asarray(masses, dtype=np.float64), x.shape[:1])
     tr = np.trace(cov, axis1=1, axis2=2)
     own = np.eye(3) * float((m * tr).sum()) - np.einsum("p,pij->ij", m, cov)
-    return MassProperties(base.mass, base.com, base.inertia + own)
+    return MassProperties(M, com, inertia + own)
+
+
+def gaussian_covariances(scales, rotations) -> np.ndarray:
+    """Covariances R diag(s^2) R^T of 3D Gaussian splats from scales (P, 3) and unit
+    quaternions (P, 4, wxyz), the usual splat parameters."""
+    s = np.asarray(scales, dtype=np.float64)
+    q = np.asarray(rotations, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 3 or q.shape != (s.shape[0], 4):
+        raise ConfigError(
+            f"scales must be (P, 3) and rotations (P, 4); got {s.shape} and {q.shape}"
+        )
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    R = np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        1,
+    )
+    return np.einsum("pij,pj,pkj->pik", R, s * s, R)
 
 
 def mass_from_mesh(mesh, density: float | None = None, mass: float | None = None) -> MassProperties:

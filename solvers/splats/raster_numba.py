@@ -79,12 +79,23 @@ def composite_tiles(
             x1 = min(x1, tx1)
             y0 = max(y0, ty0)
             y1 = min(y1, ty1)
+            if op < ALPHA_MIN:
+                continue
+            # alpha >= 1/255 only inside the ellipse Q = a dx^2 + 2 b dx dy + c dy^2 <= K; each
+            # row's pixel range is cut to it (with a margin: the exact test below still decides)
+            K = 2.0 * math.log(op / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
             cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
             z = depth[g]
             for py in range(y0, y1 + 1):
                 dy = py - mv
+                disc = (b * dy) ** 2 - a * (c * dy * dy - K)
+                if disc < 0.0:
+                    continue
+                sq = math.sqrt(disc)
+                xa = max(x0, int(math.ceil(mu + (-b * dy - sq) / a)))
+                xb = min(x1, int(math.floor(mu + (-b * dy + sq) / a)))
                 row = (py - ty0) * tw - tx0
-                for px in range(x0, x1 + 1):
+                for px in range(xa, xb + 1):
                     p = row + px
                     if not live[p]:
                         continue
@@ -149,6 +160,7 @@ def rasterize(
     viewmat = np.ascontiguousarray(viewmat, dtype=f)
     intr = np.ascontiguousarray(intr, dtype=f)
     width, height, tile = int(width), int(height), int(tile)
+    check_inputs(means, scales, quats, opacities, colors)
     bg = background_image(background, width, height)
     mean2d, conic, depth, radius = project_gaussians(
         means, scales, quats, viewmat, intr, width, height, float(near), float(far)
@@ -159,6 +171,28 @@ def rasterize(
         mean2d, conic, depth, radius, opacities, colors, offsets, ids, bg, width, height, tile
     )
     return rgb, alpha, dep, int(order.shape[0])
+
+
+def check_inputs(means, scales, quats, opacities, colors) -> None:
+    """Cheap guards so bad values fail here, by name and index, not as garbage pixels."""
+    n = means.shape[0]
+    for name, arr, width in (("means", means, 3), ("scales", scales, 3), ("quats", quats, 4),
+                             ("opacities", opacities, 1), ("colors", colors, 3)):  # fmt: skip
+        if arr.shape[0] != n or (width > 1 and arr.shape[1:] != (width,)):
+            raise ConfigError(f"rasterize: {name} has shape {arr.shape}, expected ({n}, {width})")
+        bad = ~np.isfinite(arr.reshape(n, -1)).all(axis=1)
+        if bad.any():
+            raise ConfigError(
+                f"rasterize: {name} is NaN/inf at gaussian index {int(np.flatnonzero(bad)[0])}"
+            )
+    if n and scales.min() <= 0:
+        i = int(np.flatnonzero((scales <= 0).any(axis=1))[0])
+        raise ConfigError(f"rasterize: scales must be > 0; gaussian index {i} has {scales[i]}")
+    qn = (quats * quats).sum(axis=1)
+    if n and qn.min() == 0:
+        raise ConfigError(
+            f"rasterize: quats is zero at gaussian index {int(np.flatnonzero(qn == 0)[0])}"
+        )
 
 
 def background_image(background, width: int, height: int) -> np.ndarray:

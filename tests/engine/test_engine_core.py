@@ -149,7 +149,10 @@ def test_verify_detects_corrupt_hit(tmp_path, counts):
     key = first.records["a"]["stages"]["double"]["key"]
     _flip_a_chunk_byte(store, "double", key)
     counts.clear()
-    assert build(PIPELINE, sc, store, progress=False).executed == 0  # hits read nothing
+    plain = build(PIPELINE, sc, store, progress=False)
+    # Hits read no data: the flipped byte goes unnoticed without --verify.
+    assert plain.executed == 0 and not store.quarantined()
+    assert {e.kind for e in plain.events} == {EventKind.HIT}
     report = build(PIPELINE, sc, store, progress=False, verify=True)
     assert counts == {"double": 1}
     ev = {e.node: e for e in report.events}
@@ -313,3 +316,31 @@ def test_bad_scene_names_are_refused(tmp_path):
             tmp_path / "store",
             progress=False,
         )
+
+
+def test_peak_memory_of_a_node_is_recorded(tmp_path):
+    from tests.engine.toy_pipeline import MEMORY_PIPELINE
+
+    store = ArtifactStore(tmp_path / "store")
+    report = build(
+        MEMORY_PIPELINE, [Scene("m", {"mib": 200}, tmp_path)], store, threads=1, progress=False
+    )
+    prov = store.attrs("hog", report.records["m"]["stages"]["hog"]["key"])["cp4d"]
+    grew = prov["peak_rss_bytes"] - prov["rss_before_bytes"]
+    assert 150 * 2**20 < grew < 400 * 2**20  # the node touched 200 MiB for ~0.1 s
+
+
+def test_unreadable_index_is_kept_aside_and_rebuilt_from_hits(tmp_path, counts):
+    store = ArtifactStore(tmp_path / "store")
+    sc = [scene("a", tmp_path)]
+    build(PIPELINE, sc, store, progress=False)
+    (store.root / "_index" / "a.json").write_text("{ not json")
+    from cp4d_graph.index import referenced
+
+    with pytest.raises(ConfigError, match="unreadable"):  # gc refuses to guess
+        referenced(store)
+    counts.clear()
+    report = build(PIPELINE, sc, store, progress=False)
+    assert report.ok and not counts  # all hits: artifacts were never at risk
+    assert (store.root / "_index" / "a.json.unreadable").read_text() == "{ not json"
+    assert read_index(store, "a")["status"] == "ok"
