@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -30,16 +31,34 @@ def shape_sdf(shape: SH.Shape, spacing: float):
     if isinstance(shape, SH.Capsule):
         return C.sdf_capsule(shape.radius, shape.height, spacing)
     if isinstance(shape, SH.MeshShape):
-        return C.sdf_mesh(shape.mesh, spacing)
+        return _mesh_sdf(
+            shape.path,
+            shape.scale if isinstance(shape.scale, float) else tuple(shape.scale),
+            spacing,
+        )
     return C.sdf_box(shape.half_extents(), spacing)  # splats: their bounding box
 
 
+@functools.lru_cache(maxsize=16)
+def _mesh_sdf(path: str, scale, spacing: float):
+    """A mesh's SDF grid, once per process (simulate and metrics of a scene both need it;
+    trimesh's exact distance is the slow part).  Keyed by file and scale; the returned
+    arrays are never written to."""
+    from solvers import colliders as C
+
+    phi, origin, h = C.sdf_mesh(SH.MeshShape(path, scale).mesh, spacing)
+    phi.setflags(write=False)
+    return phi, origin, h
+
+
 def sdf_spacing(shape: SH.Shape, fine: float | None = None) -> float:
-    """Sample spacing of a collider SDF: 1/40 of the shape's largest extent (or ``fine``).
+    """Sample spacing of a collider SDF: 1/40 of the shape's largest extent, 1/32 for a
+    mesh (or ``fine``).
 
     Not the smallest extent: a thin wall would then need millions of samples, and
     trilinear interpolation of a box's distance is exact along a face normal anyway."""
-    s = 2.0 * float(np.max(shape.half_extents())) / 40.0
+    n = 32.0 if isinstance(shape, SH.MeshShape) else 40.0  # mesh distances are costly
+    s = 2.0 * float(np.max(shape.half_extents())) / n
     return min(s, fine) if fine else s
 
 

@@ -17,9 +17,10 @@ from tests.spine.conftest import EXAMPLE_FILES, EXAMPLES, build_files, errors, e
 # Object names are fixed-width unicode arrays, which zarr 3 marks as not yet specified.
 pytestmark = pytest.mark.filterwarnings("ignore:.*does not have a Zarr V3 specification")
 
-# The CI build of every example: the draft preset, with the duration cut to 0.2 s and a
+# The CI build of every example: the draft preset, with the duration cut to 0.1 s and a
 # 3-frame orbit so that all eleven fit CI's time (benchmarks/scenes.py builds them whole).
-CI = {"preset": "draft", "duration": 0.2, "cameras": {"orbit": {"frames": 3}}}
+# A cold run compiles every solver's and the rasterizer's Numba kernels inside this build.
+CI = {"preset": "draft", "duration": 0.1, "cameras": {"orbit": {"frames": 3}}}
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +30,7 @@ def examples_store(tmp_path_factory):
     return store, report
 
 
+@pytest.mark.timeout(1800)  # cold Numba compilation of every kernel happens in this build
 def test_every_example_builds_at_draft(examples_store):
     from cp4d_graph import open_scene
     from cp4d_graph.scene import load_scene
@@ -284,3 +286,29 @@ def test_cli_show_lists_the_stages_and_videos(examples_store):
     for stage in ("lift", "simulate", "compose", "render", "metrics"):
         assert f"== bounce / {stage}: ok" in p.stdout
     assert "reference.mp4" in p.stdout and "orbit.mp4" in p.stdout
+
+
+def test_user_splat_background_with_ground_height(tmp_path):
+    """A user 3DGS PLY replaces the procedural ground and sky; its ground height is the collider."""
+    from cp4d_graph import open_scene
+    from cp4d_graph.splats import write_splats
+    from nodes.background import ground_splats
+
+    bg = ground_splats(0.25, (0.0, 0.0), 3.0, 20, "grass", (0.3, 0.6, 0.2))
+    write_splats(bg, tmp_path / "bg.ply")
+    scene = tmp_path / "on_ply.yaml"
+    scene.write_text(
+        "name: on_ply\nduration: 0.6\nfps: 30\n"
+        "background: {splats: bg.ply, ground_height: 0.25}\n"
+        "objects:\n  - name: ball\n    shape: {sphere: {radius: 0.1}}\n    position: [0, 0.5, 0]\n"
+        "    material: {kind: rigid, density: 1000, restitution: 0.0}\n"
+        "cameras:\n  reference: {position: [0, 0.8, 2.0], look_at: [0, 0.3, 0], width: 64, height: 64}\n"
+        "  orbit: null\n"
+    )
+    r = build_files([scene], tmp_path / "store", {"preset": "draft"})
+    assert r.ok, errors(r)
+    arts = open_scene(str(tmp_path / "store"), "on_ply")
+    assert arts["compose"].sizes["gaussian"] == bg.sizes["gaussian"]  # no procedural ground or sky
+    assert arts["compose"].attrs["background"] == "user PLY"
+    y = arts["simulate"]["com"].sel(object="ball", xyz="y").values
+    assert y[-1] == pytest.approx(0.25 + 0.1, abs=2e-3)  # resting on the PLY's ground height
