@@ -3,7 +3,8 @@
 Produces the static background G_b (procedural ground + sky, or the user's 3DGS PLY,
 plus every static object's Gaussians baked in at its pose) and the per-object similarity
 transform (S, P) that maps each simulated object into the background:
-x_world = S (x_sim - c0) + c0 + P, with c0 the object's centre of mass at t = 0.  Today
+x_world = S (x_sim - c0) + c0 + P, with c0 the object's centre of mass at t = 0 (for an
+emitter's fluid: when it first exists).  Today
 S and P come from the scene file (identity by default); the text-driven stage will estimate
 them (paper Sec. "Automated 4D Scene Composition") and feed the same fields.  It also
 records where everything goes over time (world bounds per object), which ``render`` uses
@@ -70,7 +71,7 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
     """Background Gaussians in the world and the per-object similarity transforms."""
     S = np.array([similarity[n]["scale"] for n in objects], dtype=float)
     P = np.array([similarity[n]["translation"] for n in objects], dtype=float)
-    c0 = simulate["com"].values[0]
+    c0 = _first_finite(simulate["com"].values)
     lo, hi = object_bounds(simulate, lift, objects)
     # Bounds after the similarity.
     lo_w = S[:, None] * (lo - c0) + c0 + P
@@ -135,6 +136,17 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
         "scene_radius",
     ):
         out[v].attrs["units"] = "m"
+    return out
+
+
+def _first_finite(com: np.ndarray) -> np.ndarray:
+    """Per object, the centre of mass at the first frame where it exists (a fluid fed by an
+    emitter has none at t = 0); 0 if it never does."""
+    out = np.zeros(com.shape[1:])
+    for j in range(com.shape[1]):
+        ok = np.flatnonzero(np.isfinite(com[:, j]).all(axis=1))
+        if len(ok):
+            out[j] = com[ok[0], j]
     return out
 
 
