@@ -12,6 +12,7 @@ mp4 files (and per-frame 3DGS PLY files on request) are side files of the artifa
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -222,17 +223,11 @@ def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, rend
         seq = [builder.frame(f) for f in range(0, T, int(outputs["ply_stride"]))]
         folder = ctx.file("ply/.keep").parent
         written = write_ply_sequence(seq, folder)
-        files += [f"ply/{p.name}" for p in map(_path, written or sorted(folder.glob("*.ply")))]
+        files += [f"ply/{Path(p).name}" for p in written]
     ds = xr.Dataset(data, attrs={"reference_camera": _cam_attrs(cam)})
     return Artifact(
         data=ds, meta={"videos": files[: 2 if orbit_cams else 1], "files": files}, files=files
     )
-
-
-def _path(p):
-    from pathlib import Path
-
-    return Path(p)
 
 
 def _cam_attrs(cam) -> str:

@@ -8,8 +8,8 @@
 - Objects of one solver share it (one MPM grid, one PBD particle set, one rigid world) and
   interact.  Static objects and the ground are colliders of all solvers.
 - Rigid bodies are moving colliders for MPM and PBD: one-way from the rigid run's
-  per-substep pose track, or, where a rigid body can touch MPM material, lockstep two-way
-  (see nodes/coupling.py) so that a ball cannot pass through a jelly.
+  per-substep pose track (PBD), or lockstep two-way whenever a scene has both rigid and
+  MPM objects (see nodes/coupling.py), so that a ball cannot pass through a jelly.
 
 The artifact contract (docs/spine.md): coordinates ``time`` [s] and ``object``;
 ``com``, ``velocity`` (time, object, xyz), ``mass`` (object), ``kinetic_energy`` (time,
@@ -28,8 +28,7 @@ import numpy as np
 
 from cp4d_graph.contract import Artifact, node
 from nodes import runs
-from nodes.world import place, shape_sdf, static_colliders
-from solvers.errors import InfeasibleSceneError
+from nodes.world import shape_sdf, static_colliders
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
@@ -277,6 +276,3 @@ def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.
         coords={"time": ("time", times, {"units": "s"}), "object": list(objects), "xyz": ["x", "y", "z"], "quat": ["w", "x", "y", "z"]},
     )  # fmt: skip
     return ds
-
-
-__all__ = ["InfeasibleSceneError", "assemble", "place", "simulate"]
