@@ -20,3 +20,19 @@ PIPELINE = Pipeline(
     load_scene=engine_scene,
     doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
 )
+
+
+def video_paths(store, scene: str) -> dict[str, str]:
+    """The side files (videos, PLY frames) of a built scene's ``render`` stage, by name.
+
+    ``cp4d run`` prints these after a build (the CLI calls this for the spine pipeline).
+    """
+    from cp4d_graph.index import read_index
+    from cp4d_graph.store import ArtifactStore
+
+    store = store if isinstance(store, ArtifactStore) else ArtifactStore(str(store))
+    rec = read_index(store, scene)
+    st = None if rec is None else rec["stages"].get("render")
+    if st is None or st["status"] != "ok":
+        return {}
+    return {name: str(path) for name, path in store.files(st["node"], st["key"]).items()}

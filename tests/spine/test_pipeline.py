@@ -312,3 +312,12 @@ def test_user_splat_background_with_ground_height(tmp_path):
     assert arts["compose"].attrs["background"] == "user PLY"
     y = arts["simulate"]["com"].sel(object="ball", xyz="y").values
     assert y[-1] == pytest.approx(0.25 + 0.1, abs=2e-3)  # resting on the PLY's ground height
+
+
+def test_video_paths_of_a_built_scene(examples_store):
+    from nodes.pipeline import video_paths
+
+    store, _ = examples_store
+    v = video_paths(store, "bounce")
+    assert {"reference.mp4", "orbit.mp4"} <= set(v) and all(Path(p).is_file() for p in v.values())
+    assert video_paths(store, "no_such_scene") == {}
