@@ -217,6 +217,9 @@ def presets_table() -> None:
         " dam break wall (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
+    # compile (or load from Numba's cache) before any clock starts
+    hydrostatic_column("draft", cells=(2, 3, 2), seconds=0.1)
+    dam_break("draft", n_across=4, T_end=0.2)
     for name, p in PRESETS.items():
         t0 = time.perf_counter()
         col = hydrostatic_column(name)
