@@ -218,7 +218,7 @@ def presets_table() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     # compile (or load from Numba's cache) before any clock starts
-    hydrostatic_column("draft", cells=(2, 3, 2), seconds=0.1)
+    hydrostatic_column("draft", cells=(2, 3, 2), seconds=0.3)
     dam_break("draft", n_across=4, T_end=0.2)
     for name, p in PRESETS.items():
         t0 = time.perf_counter()
