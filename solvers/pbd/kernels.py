@@ -167,52 +167,79 @@ def wall_sample(tab, phi, h):
     return tab[k] * (1.0 - f) + tab[k + 1] * f
 
 
+@njit(cache=True, nogil=True, inline="always")
+def edge_sample(tab2, dtab2, p1, p2, h):
+    """Bilinear value and (d/dp1, d/dp2) of the quarter-space table at (p1, p2) in [0, h)^2."""
+    m = tab2.shape[0] - 1
+    u = min(max(p1, 0.0), h) / h * m
+    w = min(max(p2, 0.0), h) / h * m
+    k = min(int(u), m - 1)
+    l = min(int(w), m - 1)
+    fu = u - k
+    fw = w - l
+    v = (tab2[k, l] * (1 - fu) + tab2[k + 1, l] * fu) * (1 - fw) + (
+        tab2[k, l + 1] * (1 - fu) + tab2[k + 1, l + 1] * fu
+    ) * fw
+    d1 = (dtab2[k, l] * (1 - fu) + dtab2[k + 1, l] * fu) * (1 - fw) + (
+        dtab2[k, l + 1] * (1 - fu) + dtab2[k + 1, l + 1] * fu
+    ) * fw
+    # the table is symmetric, so d/dp2 (p1, p2) = d/dp1 (p2, p1)
+    d2 = (dtab2[l, k] * (1 - fw) + dtab2[l + 1, k] * fw) * (1 - fu) + (
+        dtab2[l, k + 1] * (1 - fw) + dtab2[l + 1, k + 1] * fw
+    ) * fu
+    return v, d1, d2
+
+
 @njit(cache=True, nogil=True)
-def wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn):
+def wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, tab2, dtab2, h, cphi, cn):
     """Density of the solid walls seen by a particle and its gradient (rho units, rho / m).
 
     A wall is modelled as the rest lattice continued beyond it (`tab`), so a particle of
     the rest lattice next to a wall sees rho0 instead of a kernel deficit; walls[k] = 0
-    switches face k (x-, x+, y-, y+, z-, z+) off. Colliders count the same way through the
-    particle's distance cphi[i] to the nearest one and its normal cn[i] (empty = none).
+    switches face k (x-, x+, y-, y+, z-, z+) off. Where two perpendicular walls meet, their
+    ghost half-spaces overlap in a quarter-space that is subtracted once (`tab2`), so edges
+    see rho0 too (corners keep a small excess: the octant term is not added back).
+    Colliders count like a wall through the particle's distance cphi[i] to the nearest one
+    and its normal cn[i] (empty arrays = no colliders).
     """
     dens = 0.0
-    gx = 0.0
-    gy = 0.0
-    gz = 0.0
+    g = np.zeros(3)
     p = (xi, yi, zi)
+    near = np.full(3, h)  # the nearest active wall per axis, and its outward sign
+    sgn = np.zeros(3)
     for d in range(3):
         if walls[2 * d] != 0:
             phi = p[d] - lo[d]
             if phi < h:
                 dens += wall_sample(tab, phi, h)
-                g = wall_sample(dtab, phi, h)
-                if d == 0:
-                    gx += g
-                elif d == 1:
-                    gy += g
-                else:
-                    gz += g
+                g[d] += wall_sample(dtab, phi, h)
+                if phi < near[d]:
+                    near[d] = phi
+                    sgn[d] = 1.0
         if walls[2 * d + 1] != 0:
             phi = hi[d] - p[d]
             if phi < h:
                 dens += wall_sample(tab, phi, h)
-                g = -wall_sample(dtab, phi, h)
-                if d == 0:
-                    gx += g
-                elif d == 1:
-                    gy += g
-                else:
-                    gz += g
+                g[d] -= wall_sample(dtab, phi, h)
+                if phi < near[d]:
+                    near[d] = phi
+                    sgn[d] = -1.0
+    for d1 in range(3):
+        for d2 in range(d1 + 1, 3):
+            if sgn[d1] != 0.0 and sgn[d2] != 0.0:
+                v, a1, a2 = edge_sample(tab2, dtab2, near[d1], near[d2], h)
+                dens -= v
+                g[d1] -= sgn[d1] * a1
+                g[d2] -= sgn[d2] * a2
     if cphi.shape[0] > 0:
         phi = cphi[i]
         if phi < h:
             dens += wall_sample(tab, phi, h)
-            g = wall_sample(dtab, phi, h)
-            gx += g * cn[i, 0]
-            gy += g * cn[i, 1]
-            gz += g * cn[i, 2]
-    return dens, gx, gy, gz
+            gc = wall_sample(dtab, phi, h)
+            g[0] += gc * cn[i, 0]
+            g[1] += gc * cn[i, 1]
+            g[2] += gc * cn[i, 2]
+    return dens, g[0], g[1], g[2]
 
 
 # ----------------------------------------------------------------------------------------
@@ -222,7 +249,25 @@ def wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn):
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
 def compute_lambda(
-    x, ids, nbr, nbr_count, h, mass, rho0, eps, lam, rho, lo, hi, walls, tab, dtab, cphi, cn
+    x,
+    ids,
+    nbr,
+    nbr_count,
+    h,
+    mass,
+    rho0,
+    eps,
+    lam,
+    rho,
+    lo,
+    hi,
+    walls,
+    tab,
+    dtab,
+    tab2,
+    dtab2,
+    cphi,
+    cn,
 ):
     """lambda_i = -C_i / (sum_k |grad_k C_i|^2 + eps); also stores rho_i (walls included)."""
     n = x.shape[0]
@@ -263,7 +308,9 @@ def compute_lambda(
                 gx -= c * pair_dir(ids[i], ids[j], 0)
                 gy -= c * pair_dir(ids[i], ids[j], 1)
                 gz -= c * pair_dir(ids[i], ids[j], 2)
-        wd, wx, wy, wz = wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn)
+        wd, wx, wy, wz = wall_terms(
+            i, xi, yi, zi, lo, hi, walls, tab, dtab, tab2, dtab2, h, cphi, cn
+        )
         dens += wd
         gx += wx * inv_rho0
         gy += wy * inv_rho0
@@ -294,6 +341,8 @@ def compute_delta(
     walls,
     tab,
     dtab,
+    tab2,
+    dtab2,
     cphi,
     cn,
     clo,
@@ -343,7 +392,9 @@ def compute_delta(
                 sy -= c * pair_dir(ids[i], ids[j], 1)
                 sz -= c * pair_dir(ids[i], ids[j], 2)
         if li != 0.0:
-            _, wx, wy, wz = wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, h, cphi, cn)
+            _, wx, wy, wz = wall_terms(
+                i, xi, yi, zi, lo, hi, walls, tab, dtab, tab2, dtab2, h, cphi, cn
+            )
             sx += li * wx * inv_rho0
             sy += li * wy * inv_rho0
             sz += li * wz * inv_rho0
@@ -353,12 +404,12 @@ def compute_delta(
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def density_only(x, nbr, nbr_count, h, mass, rho, lo, hi, walls, tab, dtab, cphi, cn):
+def density_only(x, nbr, nbr_count, h, mass, rho, lo, hi, walls, tab, dtab, tab2, dtab2, cphi, cn):
     n = x.shape[0]
     w0 = poly6(0.0, h)
     for i in prange(n):
         wd, _, _, _ = wall_terms(
-            i, x[i, 0], x[i, 1], x[i, 2], lo, hi, walls, tab, dtab, h, cphi, cn
+            i, x[i, 0], x[i, 1], x[i, 2], lo, hi, walls, tab, dtab, tab2, dtab2, h, cphi, cn
         )
         dens = mass * w0 + wd
         for k in range(nbr_count[i]):
@@ -396,6 +447,34 @@ def wall_table(spacing, h, mass, m):
         s0 = max(s - 1, 0)
         s1 = min(s + 1, m)
         dtab[s] = (tab[s1] - tab[s0]) / (h * (s1 - s0) / m)
+    return tab, dtab
+
+
+@njit(cache=True, nogil=True)
+def edge_table(spacing, h, mass, m):
+    """rho of the ghost lattice in the quarter-space behind two perpendicular walls, for a
+    particle (phi1, phi2) in [0, h]^2 from them, and its derivative along phi1."""
+    tab = np.zeros((m + 1, m + 1))
+    r = 0.5 * spacing
+    k = int(h / spacing) + 2
+    for s1 in range(m + 1):
+        for s2 in range(m + 1):
+            p1 = h * s1 / m
+            p2 = h * s2 / m
+            acc = 0.0
+            for a in range(0, k + 1):
+                for b in range(0, k + 1):
+                    for c in range(-k, k + 1):
+                        d1 = p1 + r + a * spacing
+                        d2 = p2 + r + b * spacing
+                        acc += poly6(d1 * d1 + d2 * d2 + (c * spacing) ** 2, h)
+            tab[s1, s2] = mass * acc
+    dtab = np.zeros((m + 1, m + 1))
+    for s1 in range(m + 1):
+        a0 = max(s1 - 1, 0)
+        a1 = min(s1 + 1, m)
+        for s2 in range(m + 1):
+            dtab[s1, s2] = (tab[a1, s2] - tab[a0, s2]) / (h * (a1 - a0) / m)
     return tab, dtab
 
 

@@ -356,6 +356,7 @@ class PBFSolver:
         self.k_corr = self.material.tensile_k / S
         self.w_dq = K.poly6((self.material.tensile_dq * plan.h) ** 2, plan.h)
         self.wall_tab, self.wall_dtab = K.wall_table(plan.spacing, plan.h, self.mass, 64)
+        self.edge_tab, self.edge_dtab = K.edge_table(plan.spacing, plan.h, self.mass, 32)
         # a face of the planned domain is a solid wall only where it is the user's domain face
         self.walls = np.zeros(6, np.int64)
         if self.user_domain is not None:
@@ -382,7 +383,17 @@ class PBFSolver:
             cphi, cn = self._contact.phi[:m], self._contact.n[:m]
         else:
             cphi, cn = self._no_contact
-        return (self.lo, self.hi, self.walls, self.wall_tab, self.wall_dtab, cphi, cn)
+        return (
+            self.lo,
+            self.hi,
+            self.walls,
+            self.wall_tab,
+            self.wall_dtab,
+            self.edge_tab,
+            self.edge_dtab,
+            cphi,
+            cn,
+        )
 
     @property
     def n_particles(self) -> int:

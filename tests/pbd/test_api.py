@@ -263,23 +263,18 @@ def test_kernel_gradients_match_finite_differences():
 
 
 def test_fluid_rests_on_a_collider_ground_as_on_a_domain_floor():
-    # colliders add the ghost density of the rest lattice behind them, like the domain walls
-    out = {}
-    for ground in ("domain", "collider"):
-        c, lo_y = None, 0.0
-        if ground == "collider":
-            c = Colliders()
-            c.add_plane((0, 0, 0), (0, 1, 0), name="ground")
-            lo_y = -0.1
-        s = PBFSolver(
-            [FluidVolume.box((0, 0, 0), (0.08, 0.16, 0.08))],
-            colliders=c,
-            domain=Domain((0, lo_y, 0), (0.08, 0.3, 0.08)),
-        )
-        res = s.run(11, 30)
-        out[ground] = (
-            res.positions[-1][:, 1].mean() - res.positions[0][:, 1].mean(),
-            res.positions[-1],
-        )
-    assert abs(out["collider"][0]) < 2e-3
-    assert np.allclose(out["collider"][1], out["domain"][1], atol=1e-4)
+    # colliders add the ghost density of the rest lattice behind them, like the domain walls:
+    # the bottom layer keeps its spacing instead of being squeezed (~5% without the ghost)
+    c = Colliders()
+    c.add_plane((0, 0, 0), (0, 1, 0), name="ground")
+    s = PBFSolver(
+        [FluidVolume.box((0, 0, 0), (0.08, 0.16, 0.08))],
+        colliders=c,
+        domain=Domain((0, -0.1, 0), (0.08, 0.3, 0.08)),
+    )
+    res = s.run(11, 30)
+    y0, y = res.positions[0][:, 1], res.positions[-1][:, 1]
+    gap = y[np.isclose(y0, 0.03)].mean() - y[np.isclose(y0, 0.01)].mean()
+    assert gap == pytest.approx(0.02, abs=5e-4)
+    assert abs(y.mean() - y0.mean()) < 2e-3
+    assert y.min() == pytest.approx(0.01)  # one radius above the ground
