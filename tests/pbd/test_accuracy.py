@@ -27,6 +27,9 @@ def test_lattice_mass_gives_rest_density_inside_and_at_walls():
         (x[:, 1:] > 2.5 * d) & (x[:, 1:] < 6.5 * d), axis=1
     )
     assert face.sum() > 0 and np.allclose(rho[face], 1000.0, rtol=1e-6)
+    # edges (two walls) subtract the overlap of the ghost half-spaces; corners miss only the
+    # small octant term
+    assert np.abs(rho / 1000.0 - 1.0).max() < 0.005
 
 
 def test_kernels_normalised():
