@@ -203,43 +203,63 @@ def wall_terms(i, xi, yi, zi, lo, hi, walls, tab, dtab, tab2, dtab2, h, cphi, cn
     and its normal cn[i] (empty arrays = no colliders).
     """
     dens = 0.0
-    g = np.zeros(3)
-    p = (xi, yi, zi)
-    near = np.full(3, h)  # the nearest active wall per axis, and its outward sign
-    sgn = np.zeros(3)
+    g0 = 0.0
+    g1 = 0.0
+    g2 = 0.0
+    # the nearest active wall per axis (distance, outward sign; sign 0 = none within h);
+    # scalars, not arrays: this runs per particle inside the solver iterations
+    n0 = n1 = n2 = h
+    s0 = s1 = s2 = 0.0
     for d in range(3):
+        pd = xi if d == 0 else (yi if d == 1 else zi)
+        gd = 0.0
+        nd = h
+        sd = 0.0
         if walls[2 * d] != 0:
-            phi = p[d] - lo[d]
+            phi = pd - lo[d]
             if phi < h:
                 dens += wall_sample(tab, phi, h)
-                g[d] += wall_sample(dtab, phi, h)
-                if phi < near[d]:
-                    near[d] = phi
-                    sgn[d] = 1.0
+                gd += wall_sample(dtab, phi, h)
+                nd = phi
+                sd = 1.0
         if walls[2 * d + 1] != 0:
-            phi = hi[d] - p[d]
+            phi = hi[d] - pd
             if phi < h:
                 dens += wall_sample(tab, phi, h)
-                g[d] -= wall_sample(dtab, phi, h)
-                if phi < near[d]:
-                    near[d] = phi
-                    sgn[d] = -1.0
-    for d1 in range(3):
-        for d2 in range(d1 + 1, 3):
-            if sgn[d1] != 0.0 and sgn[d2] != 0.0:
-                v, a1, a2 = edge_sample(tab2, dtab2, near[d1], near[d2], h)
-                dens -= v
-                g[d1] -= sgn[d1] * a1
-                g[d2] -= sgn[d2] * a2
+                gd -= wall_sample(dtab, phi, h)
+                if phi < nd:
+                    nd = phi
+                    sd = -1.0
+        if d == 0:
+            g0, n0, s0 = gd, nd, sd
+        elif d == 1:
+            g1, n1, s1 = gd, nd, sd
+        else:
+            g2, n2, s2 = gd, nd, sd
+    if s0 != 0.0 and s1 != 0.0:
+        v, a1, a2 = edge_sample(tab2, dtab2, n0, n1, h)
+        dens -= v
+        g0 -= s0 * a1
+        g1 -= s1 * a2
+    if s0 != 0.0 and s2 != 0.0:
+        v, a1, a2 = edge_sample(tab2, dtab2, n0, n2, h)
+        dens -= v
+        g0 -= s0 * a1
+        g2 -= s2 * a2
+    if s1 != 0.0 and s2 != 0.0:
+        v, a1, a2 = edge_sample(tab2, dtab2, n1, n2, h)
+        dens -= v
+        g1 -= s1 * a1
+        g2 -= s2 * a2
     if cphi.shape[0] > 0:
         phi = cphi[i]
         if phi < h:
             dens += wall_sample(tab, phi, h)
             gc = wall_sample(dtab, phi, h)
-            g[0] += gc * cn[i, 0]
-            g[1] += gc * cn[i, 1]
-            g[2] += gc * cn[i, 2]
-    return dens, g[0], g[1], g[2]
+            g0 += gc * cn[i, 0]
+            g1 += gc * cn[i, 1]
+            g2 += gc * cn[i, 2]
+    return dens, g0, g1, g2
 
 
 # ----------------------------------------------------------------------------------------
