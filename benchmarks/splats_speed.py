@@ -107,43 +107,49 @@ def forward_section(args, sizes, resolutions):
     return rows
 
 
-def grad_section(args):
-    # differentiable: forward + backward at 128^2 with 20k Gaussians (float32 and float64)
-    grad_rows = []
-    n, res = (20_000, 128) if not args.quick else (2_000, 64)
+def one_grad(n: int, res: int, dtype: str, ck: bool) -> dict:
+    """Forward, then forward+backward, of one configuration; peak RSS growth of this process."""
     sc = scene(n, seed=1)
     V, K = camera(res)
-    torch.set_grad_enabled(True)
-    warm = [torch.tensor(a) for a in scene(200, seed=2)]
-    for ck in (False, True):  # JIT / cache load and checkpoint set-up outside the timings
-        w = [t.requires_grad_() for t in warm]
-        rasterize_torch(*w, V, K, res, res, checkpoint=ck)[0].sum().backward()
-    for dt in (torch.float32, torch.float64):
+    dt = getattr(torch, dtype)
+    warm = [torch.tensor(a, dtype=dt, requires_grad=True) for a in scene(200, seed=2)]
+    rasterize_torch(*warm, V, K, res, res, checkpoint=ck)[0].sum().backward()  # JIT, set-up
+    ts = [torch.tensor(a, dtype=dt, requires_grad=True) for a in sc]
+    st = {}
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        rasterize_torch(*ts, V, K, res, res, stats=st)
+    t_f = time.perf_counter() - t0
+    rss0 = maxrss_mb()
+    t0 = time.perf_counter()
+    rgb, alpha, _ = rasterize_torch(*ts, V, K, res, res, checkpoint=ck)
+    (rgb.sum() + alpha.sum()).backward()
+    t_fb = time.perf_counter() - t0
+    return {
+        "N": n, "res": res, "dtype": dtype, "checkpoint": ck, "forward_s": t_f,
+        "forward_backward_s": t_fb, "max_tile_elements": st["max_tile_elements"],
+        "NxHxW": n * res * res, "maxrss_growth_mb": maxrss_mb() - rss0,
+    }  # fmt: skip
+
+
+def grad_section(args):
+    """The differentiable rasterizer at 128^2 with 20k Gaussians; each configuration in a fresh
+    process so that its peak memory is its own."""
+    import subprocess
+
+    n, res = (20_000, 128) if not args.quick else (2_000, 64)
+    grad_rows = []
+    for dtype in ("float32", "float64"):
         for ck in (False, True):
-            ts = [torch.tensor(a, dtype=dt, requires_grad=True) for a in sc]
-            rss0 = maxrss_mb()
-
-            def fwd_bwd(ts=ts, ck=ck):
-                rgb, alpha, depth = rasterize_torch(*ts, V, K, res, res, checkpoint=ck)
-                (rgb.sum() + alpha.sum()).backward()
-                return rgb
-
-            st = {}
-            t0 = time.perf_counter()
-            rasterize_torch(*[t.detach() for t in ts], V, K, res, res, stats=st)
-            t_f = time.perf_counter() - t0
-            t_fb, _ = timed(fwd_bwd, 1)
-            grad_rows.append({
-                "N": n, "res": res, "dtype": str(dt).split(".")[-1], "checkpoint": ck,
-                "forward_s": t_f, "forward_backward_s": t_fb,
-                "max_tile_elements": st["max_tile_elements"], "NxHxW": n * res * res,
-                "maxrss_growth_mb": maxrss_mb() - rss0,
-            })  # fmt: skip
+            cmd = [sys.executable, __file__, "--one-grad", f"{n},{res},{dtype},{int(ck)}"]
+            out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+            grad_rows.append(json.loads(out.strip().splitlines()[-1]))
             print(grad_rows[-1], flush=True)
+    sc = scene(n, seed=1)
+    V, K = camera(res)
     ts = [torch.tensor(a, dtype=torch.float32) for a in sc]
     with torch.no_grad():
         t_dense_f, _ = timed(lambda: rasterize_dense_torch(*ts, V, K, res, res), 1)
-
     return grad_rows, t_dense_f, n, res
 
 
@@ -155,7 +161,12 @@ def main() -> None:
     ap.add_argument("--full", action="store_true", help="dense baseline for every case (slow)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--grad-only", action="store_true", help="only the differentiable rasterizer")
+    ap.add_argument("--one-grad", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.one_grad:
+        n, res, dtype, ck = args.one_grad.split(",")
+        print(json.dumps(one_grad(int(n), int(res), dtype, bool(int(ck)))))
+        return
     sizes = [10_000, 100_000, 1_000_000] if not args.quick else [2_000, 10_000]
     resolutions = [256, 512] if not args.quick else [64, 128]
     rows = []

@@ -344,7 +344,8 @@ def concat_splats(datasets: Sequence[xr.Dataset], object_ids: Sequence[int] | No
 
     SH coefficients are zero-padded to the highest degree present (zero higher-order terms
     leave the colour unchanged). With ``object_ids``, an int variable ``object_id(gaussian)``
-    records which input each Gaussian came from (the per-object transforms use it).
+    records which input each Gaussian came from (the per-object transforms use it); without,
+    an ``object_id`` present in every input is kept. Other extra variables are dropped.
     """
     datasets = list(datasets)
     if not datasets:
@@ -367,6 +368,8 @@ def concat_splats(datasets: Sequence[xr.Dataset], object_ids: Sequence[int] | No
                 ("gaussian",),
                 np.full(d.sizes["gaussian"], object_ids[k], np.int64),
             )
+        elif all("object_id" in x for x in datasets):
+            keep["object_id"] = d["object_id"].variable
         parts.append(xr.Dataset(keep))
     out = xr.concat(parts, dim="gaussian")
     return out.assign_coords(xyz=XYZ, quat=QUAT, rgb=RGB)

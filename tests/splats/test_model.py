@@ -107,3 +107,5 @@ def test_concat_pads_sh_and_records_objects():
     np.testing.assert_array_equal(out.sh.values[:3], 0)
     np.testing.assert_array_equal(out.object_id.values, [-1, -1, -1, 0, 0])
     validate_splats(out)
+    again = concat_splats([out, out])  # ids already present are kept
+    np.testing.assert_array_equal(again.object_id.values, [-1, -1, -1, 0, 0] * 2)
