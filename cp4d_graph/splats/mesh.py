@@ -13,6 +13,7 @@ from solvers.errors import ConfigError
 from solvers.splats.sampling import sample_triangles, triangle_areas, winding_numbers
 
 MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+WINDING_BUDGET = 2e9  # points x faces above which sample_volume switches to ray tests
 
 
 def load_mesh(path):
@@ -146,8 +147,9 @@ def sample_volume(
 
     ``method="grid"``: the centres of a regular lattice with that spacing (what MPM wants);
     ``"random"``: uniform random points at the same density. Watertight meshes use the
-    winding-number inside test; other meshes fall back to trimesh voxel filling (with a warning),
-    which is only as accurate as the voxel size.
+    winding-number inside test (trimesh's ray-parity test when points x faces exceeds
+    WINDING_BUDGET); other meshes fall back to voxel filling (with a warning), which is only as
+    accurate as the voxel size.
     """
     if not spacing > 0:
         raise ConfigError(f"sample_volume: spacing must be > 0 metres, got {spacing}")
@@ -168,6 +170,9 @@ def sample_volume(
     else:
         n = int(np.random.default_rng(seed).poisson(np.prod(hi - lo) / spacing**3))
         cand = np.random.default_rng(seed + 1).uniform(lo, hi, (n, 3))
+    if mesh.is_watertight and len(cand) * len(mesh.faces) > WINDING_BUDGET:
+        # the winding number is O(points x faces); large meshes use trimesh's ray-parity test
+        return cand[mesh.contains(cand)]
     if mesh.is_watertight:
         w = winding_numbers(
             cand, np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)

@@ -54,6 +54,15 @@ def test_volume_samples_of_a_sphere_are_inside_and_scale_with_volume():
         assert counts[0.6, method] == pytest.approx(vol(0.6) / 0.05**3, rel=0.05)
 
 
+def test_large_meshes_use_ray_tests_with_the_same_answer(monkeypatch):
+    import cp4d_graph.splats.mesh as mesh_mod
+
+    mesh = primitive_mesh("sphere", 0.5)
+    exact = sample_volume(mesh, spacing=0.1)
+    monkeypatch.setattr(mesh_mod, "WINDING_BUDGET", 0)
+    np.testing.assert_array_equal(sample_volume(mesh, spacing=0.1), exact)
+
+
 def test_winding_number_inside_test():
     mesh = primitive_mesh("box", (1.0, 2.0, 0.5))
     pts = np.array([[0, 0, 0], [0.49, 0.99, 0.24], [0.51, 0, 0], [0, 0, 0.3], [3, 3, 3]], float)
