@@ -36,6 +36,8 @@ _EXPORTS = {
     "trajectory": "cameras",
     "render": "render",
     "render_sequence": "render",
+    "iter_render_sequence": "render",
+    "covariances": "model",
     "RenderResult": "render",
     "write_video": "video",
     "grid_frames": "video",
