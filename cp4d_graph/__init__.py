@@ -4,6 +4,7 @@ Public API (imported lazily so that ``cp4d --help`` stays light)::
 
     from cp4d_graph import node, param, Artifact, NodeContext, Pipeline, Scene
     from cp4d_graph import build, open_scene, ArtifactStore, load_pipeline
+    from cp4d_graph import read_splats, write_splats
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ _EXPORTS = {
     "StageStatus": "index",
     "read_index": "index",
     "plan_threads": "threads",
+    "read_splats": "splats.ply",
+    "write_splats": "splats.ply",
 }
 
 __all__ = sorted(_EXPORTS)
