@@ -13,6 +13,7 @@ import numpy as np
 import xarray as xr
 
 from solvers.errors import ConfigError
+from solvers.splats.sh import rotate_sh
 
 XYZ = ["x", "y", "z"]
 QUAT = ["w", "x", "y", "z"]
@@ -277,8 +278,9 @@ def _replace(ds: xr.Dataset, **arrays) -> xr.Dataset:
 def transform_splats(ds: xr.Dataset, R=None, t=None, s: float = 1.0) -> xr.Dataset:
     """Similarity transform x' = s R x + t of every Gaussian (R: 3x3 or quaternion w,x,y,z).
 
-    Scales are multiplied by s and rotations composed with R. SH coefficients are not rotated
-    (view-dependent colour is kept in the object frame), which is exact for degree 0.
+    Scales are multiplied by s and rotations composed with R. Higher-degree SH coefficients
+    are rotated with the Gaussians (f'(d) = f(Rᵀ d)), so the object looks the same from a camera
+    moved with it; a uniform scale and a translation leave view directions unchanged.
     """
     s = float(s)
     if not np.isfinite(s) or s <= 0:
@@ -296,7 +298,15 @@ def transform_splats(ds: xr.Dataset, R=None, t=None, s: float = 1.0) -> xr.Datas
         if t.shape != (3,) or not np.isfinite(t).all():
             raise ConfigError(f"transform_splats: translation t must be 3 finite numbers, got {t}")
         pos = pos + t
-    return _replace(ds, position=pos, scale=ds["scale"].values * s, rotation=rot)
+    out = _replace(ds, position=pos, scale=ds["scale"].values * s, rotation=rot)
+    if R is not None and "sh" in ds and not np.array_equal(Rm, np.eye(3)):
+        out["sh"] = (ds["sh"].dims, _rotated_sh(ds["sh"].values, Rm))
+    return out
+
+
+def _rotated_sh(sh: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rotate SH coefficients (one R or one per Gaussian), keeping the stored dtype."""
+    return rotate_sh(sh, R).astype(sh.dtype, copy=False)
 
 
 def deform_splats(ds: xr.Dataset, F: np.ndarray, new_positions: np.ndarray) -> xr.Dataset:
@@ -304,6 +314,8 @@ def deform_splats(ds: xr.Dataset, F: np.ndarray, new_positions: np.ndarray) -> x
 
     ``F`` is (N, 3, 3), ``new_positions`` (N, 3). The new covariance is re-factored into a
     rotation and scales through the SVD of F R S (the covariance is (F R S)(F R S)ᵀ).
+    Higher-degree SH coefficients are rotated by the rotation of F's polar decomposition
+    F = R_F U (the local material rotation, as in PhysGaussian); exact for rigid motion.
     """
     n = ds.sizes["gaussian"]
     F = np.asarray(F, dtype=np.float64)
@@ -330,7 +342,11 @@ def deform_splats(ds: xr.Dataset, F: np.ndarray, new_positions: np.ndarray) -> x
     U, sv, _ = np.linalg.svd(M)
     flip = np.linalg.det(U) < 0
     U[flip, :, 2] *= -1.0
-    return _replace(ds, position=x, scale=np.maximum(sv, 1e-12), rotation=rotmat_to_quat(U))
+    out = _replace(ds, position=x, scale=np.maximum(sv, 1e-12), rotation=rotmat_to_quat(U))
+    if "sh" in ds:
+        Uf, _, Vt = np.linalg.svd(F)  # det F > 0, so Uf Vt is a proper rotation
+        out["sh"] = (ds["sh"].dims, _rotated_sh(ds["sh"].values, Uf @ Vt))
+    return out
 
 
 def covariances(ds: xr.Dataset) -> np.ndarray:

@@ -9,6 +9,9 @@
   memory by one tile.
 - ``similarity_transform`` / ``apply_object_transforms``: per-object x' = S R(q) x + P applied
   before projection, so gradients reach S, P (and q) -- what composition and SDS optimise.
+- ``sh`` / ``sh_rotations``: optional view-dependent colour, the same SH basis and clipping as
+  the Numba path (``solvers.splats.sh``). A per-object rotation turns the view directions
+  (d -> Rᵀ d) instead of the coefficients, which is the same colour and keeps the gradient to q.
 - ``rasterize_dense_torch``: the plain vectorised rasterizer (all pixels x a chunk of Gaussians,
   no tiles), the way splats are usually rendered on a CPU with torch; the benchmark baseline.
 
@@ -38,6 +41,7 @@ from solvers.splats.raster_numba import (
     check_inputs,
     composite_tiles,
 )
+from solvers.splats.sh import _basis_terms, sh_degree
 
 
 def quat_to_rotmat_torch(q: torch.Tensor) -> torch.Tensor:
@@ -86,20 +90,46 @@ def apply_object_transforms(means, scales, quats, object_ids, S, P, q=None):
     ``object_ids`` (N,) int; -1 marks Gaussians left unchanged (the background). S (K,), P (K, 3),
     q (K, 4) or None.
     """
-    ids = torch.as_tensor(object_ids, dtype=torch.long)
-    K = S.shape[0]
-    idx = torch.where(ids < 0, torch.full_like(ids, K), ids)
+    idx = _object_index(object_ids, S.shape[0])
     one = torch.ones(1, dtype=S.dtype)
     S_all = torch.cat([S, one])[idx]
     P_all = torch.cat([P, torch.zeros(1, 3, dtype=P.dtype)])[idx]
     if q is not None:
-        q_all = torch.cat(
-            [q / q.norm(dim=1, keepdim=True), torch.tensor([[1.0, 0, 0, 0]], dtype=q.dtype)]
-        )[idx]
+        q_all = _object_quats(idx, q)
         R = quat_to_rotmat_torch(q_all)
         means = torch.einsum("nij,nj->ni", R, means)
         quats = quat_multiply_torch(q_all, quats)
     return S_all[:, None] * means + P_all, S_all[:, None] * scales, quats
+
+
+def _object_index(object_ids, K: int) -> torch.Tensor:
+    ids = torch.as_tensor(object_ids, dtype=torch.long)
+    return torch.where(ids < 0, torch.full_like(ids, K), ids)
+
+
+def _object_quats(idx: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    ident = torch.tensor([[1.0, 0, 0, 0]], dtype=q.dtype)
+    return torch.cat([q / q.norm(dim=1, keepdim=True), ident])[idx]
+
+
+def object_rotations(object_ids, q: torch.Tensor) -> torch.Tensor:
+    """(N, 3, 3) rotation of each Gaussian's object (identity for id -1): ``sh_rotations``."""
+    return quat_to_rotmat_torch(_object_quats(_object_index(object_ids, q.shape[0]), q))
+
+
+def sh_colors_torch(colors, sh, means, cam_center, sh_rotations=None):
+    """View colours: clip(colour + SH(d), 0, 1) with d the unit camera-to-Gaussian direction.
+
+    ``sh`` (N, n_coeff, 3) is in the frame the Gaussians had before ``sh_rotations`` (3, 3) or
+    (N, 3, 3) rotated them; evaluating it at Rᵀ d equals rotating the coefficients by R.
+    """
+    d = means - torch.as_tensor(cam_center, dtype=means.dtype)
+    d = d / d.norm(dim=1, keepdim=True).clamp_min(1e-12)
+    if sh_rotations is not None:
+        Rs = torch.as_tensor(sh_rotations, dtype=means.dtype)
+        d = d @ Rs if Rs.ndim == 2 else torch.einsum("nji,nj->ni", Rs, d)
+    basis = torch.stack(_basis_terms(d[:, 0], d[:, 1], d[:, 2], sh_degree(sh.shape[1])), dim=1)
+    return torch.clamp(colors + torch.einsum("nk,nkc->nc", basis, sh.to(means.dtype)), 0.0, 1.0)
 
 
 def project_torch(means, scales, quats, viewmat, intr, width: int, height: int):
@@ -171,8 +201,13 @@ def rasterize_torch(
     tile: int = TILE,
     checkpoint: bool = False,
     stats: dict | None = None,
+    sh: torch.Tensor | None = None,
+    sh_rotations: torch.Tensor | None = None,
 ):
     """Differentiable render: (rgb (H,W,3), alpha (H,W), depth (H,W)) with autograd to all inputs.
+
+    ``sh`` (N, n_coeff, 3), if given, adds view-dependent colour seen from this camera (see
+    ``sh_colors_torch``; ``sh_rotations`` from ``object_rotations`` when objects were rotated).
 
     ``background`` is an RGB triple, an (H, W, 3) array or tensor (gradients flow into a tensor).
     ``stats``, if given, receives ``max_tile_elements`` (the largest pixels x Gaussians block)
@@ -182,6 +217,10 @@ def rasterize_torch(
     viewmat_t = _as_tensor(np.asarray(viewmat, dtype=np.float64), means)
     intr = np.asarray(intr, dtype=np.float64)
     width, height, tile = int(width), int(height), int(tile)
+    if sh is not None:
+        Wm = viewmat_t[:3, :3].detach().cpu().numpy()
+        cam_center = -Wm.T @ viewmat_t[:3, 3].detach().cpu().numpy()
+        colors = sh_colors_torch(colors, sh, means, cam_center, sh_rotations)
     mean2d, conic, depth, _ = project_torch(means, scales, quats, viewmat_t, intr, width, height)
 
     # discrete decisions, on detached values, by the same kernels as the Numba forward

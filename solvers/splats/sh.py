@@ -1,4 +1,8 @@
-"""View-dependent colour from real spherical harmonics (the 3DGS basis and sign conventions)."""
+"""View-dependent colour from real spherical harmonics (the 3DGS basis and sign conventions).
+
+The basis is written once (``_basis_terms``) on plain arithmetic, so the same code evaluates it
+on numpy arrays (the Numba forward path) and on torch tensors (the differentiable rasterizer).
+"""
 
 from __future__ import annotations
 
@@ -23,10 +27,11 @@ C3 = (
     -0.5900435899266435,
 )
 
+SH_DEGREE = {3: 1, 8: 2, 15: 3}  # coefficients per channel (3DGS f_rest / 3) -> degree
 
-def sh_basis(dirs: np.ndarray, degree: int) -> np.ndarray:
-    """(N, 3) unit directions -> (N, (degree+1)^2 - 1) basis values of degrees 1..degree."""
-    x, y, z = dirs[:, 0], dirs[:, 1], dirs[:, 2]
+
+def _basis_terms(x, y, z, degree: int) -> list:
+    """Basis functions of degrees 1..degree at unit directions (x, y, z), in the 3DGS order."""
     out = []
     if degree >= 1:
         out += [-C1 * y, C1 * z, -C1 * x]
@@ -49,16 +54,96 @@ def sh_basis(dirs: np.ndarray, degree: int) -> np.ndarray:
             C3[5] * z * (xx - yy),
             C3[6] * x * (xx - 3 * yy),
         ]
-    return np.stack(out, axis=1)
+    return out
+
+
+def sh_basis(dirs: np.ndarray, degree: int) -> np.ndarray:
+    """(..., 3) unit directions -> (..., (degree+1)^2 - 1) basis values of degrees 1..degree."""
+    return np.stack(_basis_terms(dirs[..., 0], dirs[..., 1], dirs[..., 2], degree), axis=-1)
+
+
+def sh_degree(n_coeff: int) -> int:
+    """Degree of an SH block with ``n_coeff`` coefficients per channel (3, 8 or 15)."""
+    try:
+        return SH_DEGREE[int(n_coeff)]
+    except KeyError:
+        raise ValueError(
+            f"sh has {n_coeff} coefficients per channel; expected 3, 8 or 15"
+        ) from None
+
+
+def eval_sh(sh: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """Higher-degree part of the colour: (N, n_coeff, 3) coefficients at (N, 3) unit directions."""
+    basis = sh_basis(dirs, sh_degree(sh.shape[1]))
+    return np.einsum("nk,nkc->nc", basis, sh.astype(np.float64))
 
 
 def view_colors(color: np.ndarray, sh: np.ndarray, means: np.ndarray, cam_center: np.ndarray):
     """Degree-0 colour plus the higher-degree terms seen from ``cam_center``, clipped to [0, 1].
 
-    ``sh`` is (N, n_coeff, 3) in the 3DGS order (the f_rest coefficients).
+    ``sh`` is (N, n_coeff, 3) in the 3DGS order (the f_rest coefficients). The direction is
+    from the camera centre to the Gaussian, in the world frame, as in 3DGS.
     """
-    degree = {3: 1, 8: 2, 15: 3}[sh.shape[1]]
     d = means - cam_center[None, :]
     d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    basis = sh_basis(d, degree)
-    return np.clip(color + np.einsum("nk,nkc->nc", basis, sh.astype(np.float64)), 0.0, 1.0)
+    return np.clip(color + eval_sh(sh, d), 0.0, 1.0)
+
+
+# --- rotation --------------------------------------------------------------------------------
+#
+# Rotating a colour field f by R gives f'(d) = f(Rᵀ d). Each degree l spans a space that
+# rotations map into itself, so f' has exact coefficients in the same basis, and they are a
+# linear function of the old ones. We get them by least squares: evaluate the old field at
+# Rᵀ d_k for K fixed, well-spread directions d_k, and solve Y(d_k) c' = f(Rᵀ d_k). Because f' lies
+# exactly in the span of Y, the fit is exact up to rounding (the residual is zero), and with
+# K = 64 Fibonacci directions Y is well conditioned (cond 1.03), so it is accurate to ~1e-15.
+# This needs no Wigner-D recurrences and no sign bookkeeping: it uses the very basis the
+# renderer evaluates, so it cannot disagree with it. The pseudo-inverse is computed once.
+
+_N_FIT = 64
+
+
+def _fibonacci_directions(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+_FIT_DIRS = _fibonacci_directions(_N_FIT)
+_FIT_PINV: dict[int, np.ndarray] = {}
+
+
+def _fit_pinv(degree: int) -> np.ndarray:
+    if degree not in _FIT_PINV:
+        _FIT_PINV[degree] = np.linalg.pinv(sh_basis(_FIT_DIRS, degree))
+    return _FIT_PINV[degree]
+
+
+def sh_rotation_matrix(R: np.ndarray, degree: int) -> np.ndarray:
+    """(..., 3, 3) rotations -> (..., n, n) matrices D with c' = D c, n = (degree+1)^2 - 1.
+
+    D is block diagonal by degree (rotations never mix degrees; the fit finds the zeros).
+    """
+    R = np.asarray(R, dtype=np.float64)
+    rotated = np.einsum("...ji,kj->...ki", R, _FIT_DIRS)  # Rᵀ d_k for each k
+    return _fit_pinv(degree) @ sh_basis(rotated, degree)
+
+
+def rotate_sh(sh: np.ndarray, R: np.ndarray, chunk: int = 8192) -> np.ndarray:
+    """Coefficients of the field rotated by R: f'(d) = f(Rᵀ d). Degree 0 is invariant.
+
+    ``sh`` is (N, n_coeff, 3); ``R`` is one (3, 3) rotation or (N, 3, 3), one per Gaussian.
+    Returns float64 (the caller decides the stored dtype).
+    """
+    sh = np.asarray(sh, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    degree = sh_degree(sh.shape[1])
+    if R.shape == (3, 3):
+        return np.einsum("ij,njc->nic", sh_rotation_matrix(R, degree), sh)
+    out = np.empty_like(sh)
+    for s in range(0, sh.shape[0], chunk):  # per-Gaussian D is (n, n): chunk the temporaries
+        D = sh_rotation_matrix(R[s : s + chunk], degree)
+        out[s : s + chunk] = np.einsum("nij,njc->nic", D, sh[s : s + chunk])
+    return out
