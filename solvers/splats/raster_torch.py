@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch.utils.checkpoint import checkpoint as _checkpoint
 
+from solvers.errors import ConfigError
 from solvers.splats.projection import (
     LOWPASS,
     SIGMA_CUT,
@@ -218,6 +219,11 @@ def rasterize_torch(
     intr = np.asarray(intr, dtype=np.float64)
     width, height, tile = int(width), int(height), int(tile)
     if sh is not None:
+        if sh.ndim != 3 or sh.shape[0] != means.shape[0] or sh.shape[2] != 3:
+            raise ConfigError(
+                f"rasterize_torch: sh must have shape ({means.shape[0]}, n_coeff, 3), "
+                f"got {tuple(sh.shape)}"
+            )
         Wm = viewmat_t[:3, :3].detach().cpu().numpy()
         cam_center = -Wm.T @ viewmat_t[:3, 3].detach().cpu().numpy()
         colors = sh_colors_torch(colors, sh, means, cam_center, sh_rotations)

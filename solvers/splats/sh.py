@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from solvers.errors import ConfigError
+
 C0 = 0.28209479177387814
 C1 = 0.4886025119029199
 C2 = (
@@ -67,8 +69,8 @@ def sh_degree(n_coeff: int) -> int:
     try:
         return SH_DEGREE[int(n_coeff)]
     except KeyError:
-        raise ValueError(
-            f"sh has {n_coeff} coefficients per channel; expected 3, 8 or 15"
+        raise ConfigError(
+            f"sh has {n_coeff} coefficients per channel; expected 3, 8 or 15 (degree 1, 2 or 3)"
         ) from None
 
 
@@ -140,6 +142,11 @@ def rotate_sh(sh: np.ndarray, R: np.ndarray, chunk: int = 8192) -> np.ndarray:
     sh = np.asarray(sh, dtype=np.float64)
     R = np.asarray(R, dtype=np.float64)
     degree = sh_degree(sh.shape[1])
+    if sh.ndim != 3 or sh.shape[2] != 3 or R.shape not in ((3, 3), (sh.shape[0], 3, 3)):
+        raise ConfigError(
+            f"rotate_sh: sh must be (N, n_coeff, 3) and R (3, 3) or (N, 3, 3); "
+            f"got sh {sh.shape}, R {R.shape}"
+        )
     if R.shape == (3, 3):
         return np.einsum("ij,njc->nic", sh_rotation_matrix(R, degree), sh)
     out = np.empty_like(sh)

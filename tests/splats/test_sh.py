@@ -170,3 +170,18 @@ def test_gradcheck_with_degree_1_sh_and_object_rotation(scene):
     # the gradient really reaches the SH coefficients and the object rotation through them
     f(*args).sum().backward()
     assert args[1].grad.abs().max() > 1e-3 and qo.grad.abs().max() > 0
+
+
+def test_bad_sh_shapes_are_named():
+    from solvers.errors import ConfigError
+    from solvers.splats.raster_torch import rasterize_torch
+
+    with pytest.raises(ConfigError, match="4 coefficients per channel"):
+        rotate_sh(np.zeros((2, 4, 3)), np.eye(3))
+    with pytest.raises(ConfigError, match="R \\(3, 3\\) or \\(N, 3, 3\\)"):
+        rotate_sh(np.zeros((2, 3, 3)), np.eye(3)[None].repeat(3, 0))
+    z = torch.zeros(2, 3, dtype=f64)
+    with pytest.raises(ConfigError, match="sh must have shape \\(2, n_coeff, 3\\)"):
+        rasterize_torch(z, z + 0.1, torch.tensor([[1.0, 0, 0, 0]] * 2, dtype=f64),
+                        torch.ones(2, dtype=f64), z, np.eye(4), [10.0, 10, 5, 5], 10, 10,
+                        sh=torch.zeros(3, 3, 3, dtype=f64))  # fmt: skip
