@@ -138,9 +138,16 @@ def main() -> None:
     ap.add_argument("--skip-taichi", action="store_true")
     ap.add_argument("--workloads", default="anchor,jelly")
     ap.add_argument(
+        "--threads", type=int, default=0, help="threads for both engines (0: their defaults)"
+    )
+    ap.add_argument(
         "--bandwidth-gbs", type=float, default=32.6, help="copy bandwidth (RESULTS.md, 2 threads)"
     )
     args = ap.parse_args()
+    if args.threads:
+        import numba
+
+        numba.set_num_threads(args.threads)
     rows = []
     jelly_script = ROOT / "benchmarks" / "mpm_taichi_jelly.py"
     for wl in args.workloads.split(","):
@@ -148,8 +155,9 @@ def main() -> None:
         if not args.skip_taichi:
             script = ANCHOR if wl == "anchor" else jelly_script
             for extra in ([], ["--serial-p2g"]):
+                th = ["--threads", str(args.threads)] if args.threads else []
                 r = run_taichi(
-                    script, args.steps, args.reps, ["--n-grid", str(args.n_grid), *extra]
+                    script, args.steps, args.reps, ["--n-grid", str(args.n_grid), *th, *extra]
                 )
                 if r is not None:
                     r["engine"] = f"taichi-{wl}" + ("-serial-p2g" if extra else "-stock")

@@ -4,10 +4,9 @@ For each preset (draft / standard / high) it runs
   bar        a fixed-free elastic bar (L = 0.4 m, 0.2 x 0.2 m section, E = 1e3 Pa, nu = 0,
              rho = 10) in its first axial mode: error of the measured frequency against
              f1 = sqrt(E / rho) / (4 L);
-  drop       an elastic cube (0.2 m, E = 2e4 Pa, nu = 0.3, rho = 1000) falling 0.2 s, then
-             landing on a slip ground and settling for 0.6 s: free-fall error of the centre
-             of mass at 0.2 s against x0 + g t^2 / 2 (before impact), and the volume drift
-             |sum V0 J / sum V0 - 1| at the end;
+  drop       an elastic cube (0.2 m, E = 1e5 Pa, nu = 0.3, rho = 1000) falling 0.2 s: error of
+             its centre of mass against x0 + g t^2 / 2; then the same cube spinning freely
+             (3 rad/s, zero gravity) for 0.8 s: the volume drift |mean J - 1|;
 and prints the errors with the wall time of both scenes, as a markdown table, and saves
 a plot of error against wall time (benchmarks/mpm_tradeoff.png).
 
@@ -63,15 +62,11 @@ def bar_error(preset, periods: float, L=0.4, w=0.2, E=1e3, rho=10.0) -> tuple[fl
 
 
 def drop_errors(preset) -> tuple[float, float, float, int]:
-    c = Colliders()
-    c.add_plane((0, 0, 0), (0, 1, 0), condition=BoundaryCondition.SLIP, name="ground")
-    y0 = 0.2 + 0.5 * G * 0.2**2 + 0.01
-    obj = MPMObject(
-        "cube",
-        ElasticMaterial(E=2e4, nu=0.3, rho=1000),
-        Box((0, y0 - 0.1, 0), (0.2, y0 + 0.1, 0.2)),
-    )
-    sim = MPMSimulator([obj], preset=preset, colliders=c, fps=50, duration=0.8)
+    """Free fall of a cube for 0.2 s (centre-of-mass error), then the volume drift of the
+    same cube spinning freely (omega = 3 rad/s, zero gravity) for 0.8 s: |mean J - 1|
+    (the centrifugal stretch rho omega^2 r^2 / E is below 1e-4 here, so this is numerical)."""
+    obj = MPMObject("cube", ElasticMaterial(E=1e5, nu=0.3, rho=1000), Box((0, 1.0, 0), (0.2, 1.2, 0.2)))
+    sim = MPMSimulator([obj], preset=preset, fps=50, duration=0.2)
     sim.plan()
     m = sim.mass
     com0 = (m[:, None] * sim.x).sum(0) / m.sum()
@@ -80,11 +75,17 @@ def drop_errors(preset) -> tuple[float, float, float, int]:
         sim.advance_frame()
     com = (m[:, None] * sim.x).sum(0) / m.sum()
     ff = abs(com[1] - (com0[1] - 0.5 * G * sim.time**2))
-    for _ in range(30):
-        sim.advance_frame()
+    omega = 3.0
+    spin = MPMSimulator([obj], preset=preset, fps=50, duration=0.8, gravity=(0, 0, 0))
+    spin.plan()
+    r = spin.x - spin.x.mean(axis=0)
+    spin.v[:] = omega * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1)
+    spin.C[:] = np.array([[0, -omega, 0], [omega, 0, 0], [0, 0, 0]])
+    for _ in range(40):
+        spin.advance_frame()
     wall = time.perf_counter() - t0
-    J = np.linalg.det(sim.F.astype(np.float64))
-    drift = abs((sim.vol0 * J).sum() / sim.vol0.sum() - 1)
+    J = np.linalg.det(spin.F.astype(np.float64))
+    drift = abs((spin.vol0 * J).sum() / spin.vol0.sum() - 1)
     return ff, drift, wall, len(sim.x)
 
 
