@@ -243,10 +243,12 @@ def test_params_layout_separates_readers():
     assert {k for k in a["settings"] if a["settings"][k] != d["settings"][k]} == {"render"}
 
 
-@pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path",
+    sorted(p for p in EXAMPLES.glob("*.yaml") if p.name != "dataset.yaml"),
+    ids=lambda p: p.stem,
+)
 def test_examples_validate(path):
-    if path.name == "dataset.yaml":
-        pytest.skip("dataset file")
     s = load_scene(path)
     assert s.name == path.stem
     assert s.solvers, "every example simulates something"
