@@ -24,8 +24,11 @@ def splat_dataset(
     rotation: np.ndarray,
     opacity: np.ndarray,
     color: np.ndarray,
+    sh: np.ndarray | None = None,
 ) -> xr.Dataset:
-    """A splat dataset in the data model of docs/splats.md (float64, named dims)."""
+    """A splat dataset in the data model of docs/splats.md (float64, named dims).
+
+    ``sh`` (N, n_coeff, 3): the higher-degree SH coefficients, kept as given (dtype too)."""
     import xarray as xr
 
     ds = xr.Dataset(
@@ -38,9 +41,27 @@ def splat_dataset(
         },
         coords={"xyz": ["x", "y", "z"], "quat": ["w", "x", "y", "z"], "rgb": ["r", "g", "b"]},
     )
+    if sh is not None and np.asarray(sh).shape[1:2] != (0,):
+        ds["sh"] = (("gaussian", "sh_coeff", "rgb"), np.asarray(sh))
     ds["position"].attrs["units"] = "m"
     ds["scale"].attrs["units"] = "m"
     return ds
+
+
+def pad_sh(parts: Sequence[np.ndarray | None], sizes: Sequence[int]) -> np.ndarray | None:
+    """Concatenated SH rows of parts (None: no SH), zero-padded to the highest degree present
+    (zero higher-order terms leave a Gaussian's colour unchanged); None if no part has SH."""
+    n_sh = max((p.shape[1] for p in parts if p is not None), default=0)
+    if not n_sh:
+        return None
+    dtype = np.result_type(*[p.dtype for p in parts if p is not None])
+    out = np.zeros((int(sum(sizes)), n_sh, 3), dtype=dtype)
+    start = 0
+    for p, n in zip(parts, sizes):
+        if p is not None:
+            out[start : start + n, : p.shape[1]] = p
+        start += n
+    return out
 
 
 def _hash01(ix: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
@@ -181,11 +202,14 @@ def _quat_from_y(d: np.ndarray) -> np.ndarray:
 
 
 def concat(parts: Sequence[xr.Dataset]) -> xr.Dataset:
-    """Concatenate splat datasets along ``gaussian`` (SH not carried)."""
+    """Concatenate splat datasets along ``gaussian`` (SH zero-padded to the highest degree)."""
     parts = [p for p in parts if p.sizes.get("gaussian", 0)]
     if not parts:
         return splat_dataset(
             np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0), np.zeros((0, 3))
         )
     keys = ("position", "scale", "rotation", "opacity", "color")
-    return splat_dataset(*[np.concatenate([p[k].values for p in parts]) for k in keys])
+    sh = pad_sh(
+        [p["sh"].values if "sh" in p else None for p in parts], [p.sizes["gaussian"] for p in parts]
+    )
+    return splat_dataset(*[np.concatenate([p[k].values for p in parts]) for k in keys], sh=sh)

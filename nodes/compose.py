@@ -24,7 +24,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: SH carried; rigid bounds about the body COM
 
 
 def object_bounds(
@@ -45,10 +45,11 @@ def object_bounds(
     gpos = lift["position"].values
     gobj = lift["gaussian_object"].values
     com = sim["com"].values
+    com_m = sim["body_com_offset"].values if "body_com_offset" in sim else np.zeros((k, 3))
     for j in range(k):
         sel = gobj == j
         if sel.any():
-            r = float(np.max(np.linalg.norm(gpos[sel], axis=1)))
+            r = float(np.max(np.linalg.norm(gpos[sel] - com_m[j], axis=1)))
             c = com[:, j]
             lo[j] = np.minimum(lo[j], np.nanmin(c, axis=0) - r)
             hi[j] = np.maximum(hi[j], np.nanmax(c, axis=0) + r)
@@ -151,7 +152,8 @@ def _first_finite(com: np.ndarray) -> np.ndarray:
 
 
 def _plain(ds: xr.Dataset) -> xr.Dataset:
-    """Only the five splat variables (drops SH and bookkeeping), float64."""
+    """The five splat variables (float64) and the SH coefficients if any; drops bookkeeping."""
     return B.splat_dataset(
-        *(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color"))
+        *(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
+        sh=ds["sh"].values if "sh" in ds else None,
     )

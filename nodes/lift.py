@@ -10,7 +10,8 @@ with dx = (smallest MPM object extent) / cells_across, the same rule the MPM sol
 for its grid.  PBD: spacing = (smallest fluid extent) / particles_across (the nozzle
 diameter for an emitter that starts empty).  Particle volumes divide the shape's exact
 volume, so the mass is exact.  MPM and PBD particles each carry one Gaussian (position,
-covariance, colour): ``render`` moves those with the particles and deforms MPM ones by F.
+covariance, colour, and the file's higher-degree SH coefficients for ``splats:`` shapes,
+as ``sh`` / ``particle_sh``): ``render`` moves those with the particles and deforms MPM ones by F.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from nodes.shapes import primitive_size, shape_from_params
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: SH carried; splat volume = convex hull
 
 
 def lattice(shape, spacing: float) -> np.ndarray:
@@ -73,6 +74,7 @@ def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
             ds["rotation"].values,
             ds["opacity"].values,
             ds["color"].values,
+            ds["sh"].values if "sh" in ds else None,
         )
     x = lattice(shape, spacing)
     n = len(x)
@@ -84,6 +86,7 @@ def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
         np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
         np.full(n, 0.9),
         col,
+        None,
     )
 
 
@@ -161,6 +164,11 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
         for k, w in zip(names, widths)
     }
     pvars = {k: cat(p_parts, j, w) for j, (k, w) in enumerate(zip(names, widths))}
+    from nodes.background import pad_sh
+
+    g_sh = pad_sh([d["sh"].values if "sh" in d else None for d in g_parts],
+                  [d.sizes["gaussian"] for d in g_parts])  # fmt: skip
+    p_sh = pad_sh([p[5] for p in p_parts], [len(p[0]) for p in p_parts])
     gdims = {
         "position": ("xyz",),
         "scale": ("xyz",),
@@ -172,6 +180,19 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
     for k in names:
         data[k] = (("gaussian",) + gdims[k], gvars[k])
         data[f"particle_{k}"] = (("particle",) + gdims[k], pvars[k])
+    # Higher-degree SH (splat files of degree >= 1), one coefficient width for both dims.
+    n_sh = (
+        max(a.shape[1] for a in (g_sh, p_sh) if a is not None)
+        if (g_sh is not None or p_sh is not None)
+        else 0
+    )
+    if n_sh:
+        for key, dim, arr, rows in (("sh", "gaussian", g_sh, len(gvars["position"])),
+                                    ("particle_sh", "particle", p_sh, len(pvars["position"]))):  # fmt: skip
+            full = np.zeros((rows, n_sh, 3), dtype=np.float32 if arr is None else arr.dtype)
+            if arr is not None:
+                full[:, : arr.shape[1]] = arr
+            data[key] = ((dim, "sh_coeff", "rgb"), full)
     data["gaussian_object"] = (
         ("gaussian",),
         np.concatenate(g_obj) if g_obj else np.zeros(0, np.int32),

@@ -1,8 +1,9 @@
 """``render``: the reference-view video and the orbit video (mp4), with depth and alpha.
 
 Per frame the world Gaussians are: the composed background G_b, each rigid body's
-Gaussians moved by its transform (q_t, com_t), each MPM particle's Gaussian moved to the
-particle and deformed by F (Sigma_t = F Sigma_0 F^T), each fluid particle's Gaussian at
+Gaussians moved by its transform (q_t, com_t) about its model-frame centre of mass
+(``transform_splats``, which also rotates higher-degree SH), each MPM particle's Gaussian moved to the
+particle and deformed by F (Sigma_t = F Sigma_0 F^T, SH rotated by F's polar rotation), each fluid particle's Gaussian at
 the particle; then every object's similarity (S, P) from ``compose``.  Rendering is the
 Numba rasterizer of cp4d_graph.splats.  Arrays ``<view>_rgb`` (uint8, what the videos
 encode), ``<view>_alpha`` and ``<view>_depth`` (camera z, 0 where empty) are stored; the
@@ -24,16 +25,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-         aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1,
-    )  # fmt: skip
+VERSION = "2"  # 2: SH carried and rotated; rigid Gaussians about the body COM
 
 
 class FrameBuilder:
@@ -44,7 +36,8 @@ class FrameBuilder:
     ) -> None:
         self.objects = objects
         self.bg = B.splat_dataset(
-            *(comp[k].values for k in ("position", "scale", "rotation", "opacity", "color"))
+            *(comp[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
+            sh=comp["sh"].values if "sh" in comp else None,
         )
         self.S = comp["similarity_scale"].values
         self.P = comp["similarity_translation"].values
@@ -52,8 +45,11 @@ class FrameBuilder:
         self.solver = sim["solver"].values
         self.com = sim["com"].values
         self.quat = sim["orientation"].values
+        k = len(objects)
+        self.com_m = sim["body_com_offset"].values if "body_com_offset" in sim else np.zeros((k, 3))
         self.g_pos = lift["position"].values
         self.g = {k: lift[k].values for k in ("scale", "rotation", "opacity", "color")}
+        self.g_sh = lift["sh"].values if "sh" in lift else None
         self.g_obj = lift["gaussian_object"].values
         self.has_particles = "position" in sim
         if self.has_particles:
@@ -64,31 +60,36 @@ class FrameBuilder:
                 k: lift[f"particle_{k}"].values for k in ("scale", "rotation", "opacity", "color")
             }
             self.pg_obj = lift["particle_object"].values
+            self.pg_sh = lift["particle_sh"].values if "particle_sh" in lift else None
             self.spacing = lift["spacing"].values
             self.color_of = lift["object_color"].values
             self.lift_index = sim["particle_lift_index"].values
             self.q0 = sim["initial_orientation"].values
+
+    def body(self, t: int, j: int) -> xr.Dataset:
+        """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
+        (x_m - com_m), SH rotated with the body (transform_splats)."""
+        from cp4d_graph.splats import transform_splats
+
+        sel = np.flatnonzero(self.g_obj == j)
+        local = B.splat_dataset(self.g_pos[sel] - self.com_m[j], *(self.g[k][sel] for k in ("scale", "rotation",
+                                "opacity", "color")), sh=None if self.g_sh is None else self.g_sh[sel])  # fmt: skip
+        return transform_splats(local, R=self.quat[t, j], t=self.com[t, j])
 
     def frame(self, t: int) -> xr.Dataset:
         parts = [self.bg]
         for j in range(len(self.objects)):
             if self.solver[j] != "rigid":
                 continue
-            sel = np.flatnonzero(self.g_obj == j)
-            R = rotation_matrix(self.quat[t, j])
-            pos = self.g_pos[sel] @ R.T + self.com[t, j]
-            rot = _quat_mul(self.quat[t, j][None, :], self.g["rotation"][sel])
-            parts.append(
-                self._similar(
-                    j, pos, self.g["scale"][sel], rot, self.g["opacity"][sel], self.g["color"][sel]
-                )
-            )
+            parts.append(self._similar(j, self.body(t, j)))
         if self.has_particles:
             parts += self._particles(t)
         return B.concat(parts)
 
     def _particles(self, t: int) -> list[xr.Dataset]:
         from cp4d_graph.splats import deform_splats
+        from cp4d_graph.splats.model import quat_multiply
+        from solvers.splats.sh import rotate_sh
 
         x = self.x.isel(time=t).values.astype(np.float64)
         F = self.F.isel(time=t).values.astype(np.float64) if self.F is not None else None
@@ -110,7 +111,7 @@ class FrameBuilder:
             scale = np.concatenate(
                 [self.pg["scale"][from_lift], np.full((n_born, 3), 0.6 * spacing)]
             )
-            rot = np.concatenate([_quat_mul(self.q0[j][None, :], self.pg["rotation"][from_lift]),
+            rot = np.concatenate([quat_multiply(self.q0[j][None, :], self.pg["rotation"][from_lift]),
                                   np.tile([1.0, 0, 0, 0], (n_born, 1))])  # fmt: skip
             op = np.concatenate([self.pg["opacity"][from_lift], np.full(n_born, 0.9)])
             col = np.concatenate(
@@ -119,16 +120,25 @@ class FrameBuilder:
             # Particles with lift rows come first in `live` order only if sorted so: reorder.
             order = np.concatenate([np.flatnonzero(li >= 0), np.flatnonzero(li < 0)])
             pos = x[live[order]]
-            ds = B.splat_dataset(pos, scale, rot, op, col)
+            sh = None
+            if self.pg_sh is not None:
+                # Lift's SH are in the model frame: rotate by q0 to the t = 0 world frame;
+                # deform_splats then applies F's polar rotation.
+                sh = np.concatenate([rotate_sh(self.pg_sh[from_lift], rotation_matrix(self.q0[j])),
+                                     np.zeros((n_born,) + self.pg_sh.shape[1:])]).astype(self.pg_sh.dtype)  # fmt: skip
+            ds = B.splat_dataset(pos, scale, rot, op, col, sh=sh)
             if self.solver[j] == "mpm" and F is not None:
                 ds = deform_splats(ds, F[live[order]], pos)
-            out.append(self._similar(j, ds["position"].values, ds["scale"].values, ds["rotation"].values,
-                                     ds["opacity"].values, ds["color"].values))  # fmt: skip
+            out.append(self._similar(j, ds))
         return out
 
-    def _similar(self, j, pos, scale, rot, op, col) -> xr.Dataset:
+    def _similar(self, j: int, ds: xr.Dataset) -> xr.Dataset:
+        """Object j's similarity x -> S (x - c0) + c0 + P (a uniform scale and a translation
+        leave view directions, hence SH, unchanged)."""
         S, P, c0 = self.S[j], self.P[j], self.c0[j]
-        return B.splat_dataset(S * (pos - c0) + c0 + P, S * scale, rot, op, col)
+        return B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
+                               ds["rotation"].values, ds["opacity"].values, ds["color"].values,
+                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
 
 
 def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):

@@ -82,8 +82,40 @@ def particle_run(
 # --- rigid -----------------------------------------------------------------------------
 
 
+def model_com(shape) -> np.ndarray:
+    """The solid's centre of mass in the model (lift) frame, as solvers.rigid computes it.
+
+    The model frame's origin is what the scene's ``position`` places (the shape's centroid:
+    cp4d_graph/scene/shapes.py); the rigid solver's ``position`` is the centre of mass, so a
+    model-frame point x_m is at p + R(q) (x_m - com) in the world.  Primitives: 0; a
+    watertight mesh: its volume centroid (0 up to round-off, meshes are centred on it);
+    splats: the centroid of the Gaussians' convex hull (not their mean)."""
+    from cp4d_graph.scene import shapes as SH
+
+    if isinstance(shape, SH.MeshShape) and shape.mesh.is_watertight:
+        return np.asarray(shape.mesh.center_mass, dtype=float)
+    if isinstance(shape, SH.SplatShape):
+        return np.asarray(shape.hull.center_mass, dtype=float)
+    return np.zeros(3)
+
+
+def com_pose(initial: dict, com_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position, velocity) of the centre of mass from the scene's pose of the model origin:
+    p_com = p + R(q0) com_m, v_com = v + w x (R(q0) com_m)."""
+    from cp4d_graph.scene.geometry import rotation_matrix
+
+    r = rotation_matrix(initial["orientation"]) @ np.asarray(com_m, dtype=float)
+    p = np.asarray(initial["position"], dtype=float) + r
+    v = np.asarray(initial["velocity"], dtype=float) + np.cross(initial["angular_velocity"], r)
+    return p, v
+
+
 def rigid_bodies(names, geometry, initial, materials):
-    """solvers.rigid Bodies of the scene's rigid objects (analytic mass for primitives)."""
+    """solvers.rigid Bodies of the scene's rigid objects (analytic mass for primitives).
+
+    Splat bodies are the solid convex hull of their Gaussian centres (exact hull mass and
+    inertia): captured Gaussians usually cover only the surface, and the paper's particle
+    sums over them would give a hollow shell's inertia (2/3 M r^2 for a sphere, not 2/5)."""
     from cp4d_graph.scene import shapes as SH
     from solvers.rigid import Body
 
@@ -94,9 +126,7 @@ def rigid_bodies(names, geometry, initial, materials):
         kw = dict(
             name=n,
             density=m["density"],
-            position=tuple(ini["position"]),
             orientation=tuple(ini["orientation"]),
-            velocity=tuple(ini["velocity"]),
             angular_velocity=tuple(ini["angular_velocity"]),
             restitution=m["restitution"],
             friction=m["friction"],
@@ -113,13 +143,17 @@ def rigid_bodies(names, geometry, initial, materials):
             b = Body.capsule(shape.radius, shape.height, **kw)
         elif isinstance(shape, SH.MeshShape):
             b = Body.from_mesh(shape.mesh, **kw)
-        else:  # splats: the paper's particle sums over the Gaussian centres
-            pts = shape.points
-            vol = shape.volume() / len(pts)
-            kw.pop("density")
-            b = Body.from_particles(pts, masses=np.full(len(pts), m["density"] * vol), **kw)
-        bodies.append(b)
+        else:
+            b = Body.from_mesh(shape.hull, **kw)
+        # The scene poses the model origin; the solver's position is the centre of mass.
+        p, v = com_pose(ini, b.mass.com)
+        bodies.append(b.with_state(position=p, velocity=v))
     return bodies
+
+
+def body_com_local(world) -> np.ndarray:
+    """(k, 3) each rigid body's centre of mass in its model frame."""
+    return np.array([np.asarray(b.mass.com, dtype=float) for b in world.bodies]).reshape(-1, 3)
 
 
 def plan_rigid(names, geometry, initial, materials, colliders, gravity, fps, settings):

@@ -33,7 +33,7 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: body_com_offset; scene position = model origin, hull splat bodies
 
 
 def _n_frames(time: dict) -> int:
@@ -42,6 +42,7 @@ def _n_frames(time: dict) -> int:
 
 def _with_moving_bodies(base, rigid_names, geometry, initial, materials):
     """A copy of the static colliders plus one posed SDF per rigid body (moving)."""
+    from nodes.runs import com_pose, model_com
     from nodes.shapes import shape_from_params
     from nodes.world import sdf_spacing
     from solvers.colliders import BoundaryCondition
@@ -51,11 +52,15 @@ def _with_moving_bodies(base, rigid_names, geometry, initial, materials):
     for n in rigid_names:
         shape = shape_from_params(geometry[n]["shape"])
         phi, origin, h = shape_sdf(shape, sdf_spacing(shape))
+        # Posed by the body's centre of mass (the rigid solver's position): the grid goes
+        # into the COM frame.
+        com_m = model_com(shape)
+        p, v = com_pose(initial[n], com_m)
         m = materials[n]
         idx.append(
-            c.add_sdf(phi, origin, h, friction=m["friction"], restitution=0.0,
-                      condition=BoundaryCondition.SEPARATE, position=tuple(initial[n]["position"]),
-                      orientation=tuple(initial[n]["orientation"]), velocity=tuple(initial[n]["velocity"]),
+            c.add_sdf(phi, np.asarray(origin, float) - com_m, h, friction=m["friction"], restitution=0.0,
+                      condition=BoundaryCondition.SEPARATE, position=tuple(p),
+                      orientation=tuple(initial[n]["orientation"]), velocity=tuple(v),
                       angular_velocity=tuple(initial[n]["angular_velocity"]), name=n)
         )  # fmt: skip
     return c, idx
@@ -155,7 +160,8 @@ def simulate(
             solver.pose_fields = list(moving_idx)
         results.append(runs.run_pbd(solver, owners, by["pbd"], n_frames, fps, lift_rows))
     wall = _time.perf_counter() - t_start
-    ds = assemble(objects, geometry, initial, results, n_frames, fps, gravity)
+    com_local = dict(zip(by["rigid"], runs.body_com_local(world))) if world is not None else {}
+    ds = assemble(objects, geometry, initial, results, n_frames, fps, gravity, com_local)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     meta = {
         "solvers": [r.solver for r in results],
@@ -171,8 +177,12 @@ def simulate(
     return Artifact(data=ds, meta=meta)
 
 
-def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.Dataset:
-    """Merge the solver runs into the simulate artifact (static objects held in place)."""
+def assemble(
+    objects, geometry, initial, results, n_frames, fps, gravity, com_local=None
+) -> xr.Dataset:
+    """Merge the solver runs into the simulate artifact (static objects held in place).
+
+    ``com_local``: rigid body name -> its centre of mass in the model frame."""
     import xarray as xr
 
     k = len(objects)
@@ -239,6 +249,17 @@ def assemble(objects, geometry, initial, results, n_frames, fps, gravity) -> xr.
         "initial_orientation": (
             ("object", "quat"),
             np.array([initial[n]["orientation"] for n in objects], dtype=float),
+        ),
+        "body_com_offset": (
+            ("object", "xyz"),
+            np.array([(com_local or {}).get(n, np.zeros(3)) for n in objects], dtype=float).reshape(
+                k, 3
+            ),
+            {
+                "units": "m",
+                "long_name": "centre of mass in the model frame (rigid; 0 otherwise): "
+                "a model point x_m is at com + R(q) (x_m - body_com_offset)",
+            },
         ),
     }
     if pos_parts:

@@ -158,11 +158,26 @@ class SplatShape:
         p = read_ply_xyz(self.path) * self.scale
         return p - p.mean(axis=0)
 
+    @cached_property
+    def hull(self) -> Any:
+        """The convex hull of the Gaussian centres (trimesh), the solid the Gaussians bound:
+        a capture's Gaussians often cover only the surface, so the solid's mass and inertia
+        come from this hull, not from sums over the Gaussians."""
+        import trimesh
+
+        return trimesh.convex.convex_hull(self.points)
+
     def half_extents(self) -> np.ndarray:
         return np.max(np.abs(self.points), axis=0)
 
     def volume(self) -> float:
-        return float(np.prod(2.0 * self.half_extents()))
+        try:
+            h = self.hull
+        except Exception:  # qhull refuses coplanar or too few points
+            h = None
+        if h is not None and h.is_watertight and h.volume > 0:
+            return float(h.volume)
+        return float(np.prod(2.0 * self.half_extents()))  # flat or degenerate point set
 
     def inside(self, p: np.ndarray) -> np.ndarray:
         h = self.half_extents()
