@@ -144,11 +144,39 @@ def rigid_bodies(names, geometry, initial, materials):
         elif isinstance(shape, SH.MeshShape):
             b = Body.from_mesh(shape.mesh, **kw)
         else:
-            b = Body.from_mesh(shape.hull, **kw)
+            b = _splat_body(shape, kw)
         # The scene poses the model origin; the solver's position is the centre of mass.
         p, v = com_pose(ini, b.mass.com)
         bodies.append(b.with_state(position=p, velocity=v))
     return bodies
+
+
+def _farthest_points(x: np.ndarray, k: int) -> np.ndarray:
+    """k well-spread rows of x (greedy farthest-point sampling from the first row)."""
+    if len(x) <= k:
+        return x
+    pick = [0]
+    d = np.linalg.norm(x - x[0], axis=1)
+    for _ in range(k - 1):
+        pick.append(int(np.argmax(d)))
+        d = np.minimum(d, np.linalg.norm(x - x[pick[-1]], axis=1))
+    return x[pick]
+
+
+def _splat_body(shape, kw: dict):
+    """A splat body: the exact mass properties of the Gaussians' convex hull, and as its
+    collision shape the hull of <= 256 well-spread hull vertices (the grid SDF of a hull
+    with thousands of faces costs tens of seconds; this one about a second)."""
+    import trimesh
+
+    from solvers.rigid import Body
+    from solvers.rigid.bodies import mesh_shape
+    from solvers.rigid.mass import mass_from_mesh
+
+    kw = dict(kw)
+    mp = mass_from_mesh(shape.hull, density=kw.pop("density"))
+    coarse = trimesh.convex.convex_hull(_farthest_points(np.asarray(shape.hull.vertices), 256))
+    return Body.from_mass_properties(mp, mesh_shape(coarse, mp.com, grid_cells=32), **kw)
 
 
 def body_com_local(world) -> np.ndarray:
