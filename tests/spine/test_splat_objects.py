@@ -254,3 +254,36 @@ def test_elastic_splat_object_end_to_end(tmp_path):
     assert np.abs(out["reference_rgb"].values[0].astype(int) - _rgb8(direct.rgb)).max() <= 1
     # Later frames: SH rotated by F's polar rotation, finite and moving with the particles.
     assert out["reference_alpha"].values[-1].sum() > 0.5 * out["reference_alpha"].values[0].sum()
+
+
+def test_sh_background_ply_keeps_its_sh(tmp_path):
+    """A user 3DGS background of SH degree 2: compose keeps its SH and the render shows them."""
+    from cp4d_graph import open_scene
+    from cp4d_graph.splats import concat_splats, make_splats, read_splats, render
+    from nodes.render import cameras_for
+
+    g = np.linspace(-0.4, 0.4, 15)
+    floor = np.stack(np.meshgrid(g, [0.0], g - 0.2, indexing="ij"), -1).reshape(-1, 3)
+    _write_sh_splats(tmp_path / "bg.ply", floor, seed=5)
+    scene = tmp_path / "shbg.yaml"
+    scene.write_text(
+        "name: shbg\nduration: 0.1\nfps: 10\nbackground: {splats: bg.ply, ground_height: 0.0, sky: false}\n"
+        "objects:\n  - name: ball\n    shape: {sphere: {radius: 0.05}}\n    position: [0, 0.3, 0]\n"
+        "    material: {kind: rigid, density: 1000}\n" + CAMERA
+    )
+    r = build_files([scene], tmp_path / "store", {"preset": "draft"})
+    assert r.ok, errors(r)
+    arts = open_scene(str(tmp_path / "store"), "shbg")
+    bg = read_splats(tmp_path / "bg.ply")
+    np.testing.assert_array_equal(arts["compose"]["sh"].values, bg["sh"].values)
+    lift, sim = arts["lift"], arts["simulate"]
+    ball = make_splats(lift["position"].values + sim["com"].values[0, 0], lift["scale"].values,
+                       lift["rotation"].values, lift["opacity"].values, lift["color"].values)  # fmt: skip
+    cam, _ = cameras_for(
+        {"reference": {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0],
+                       "fov_deg": 40, "width": 72, "height": 56}, "orbit": None},
+        {"resolution_scale": 0.5}, None,
+    )  # fmt: skip
+    direct = render(concat_splats([bg, ball]), cam, background=(1, 1, 1))
+    got = arts["render"]["reference_rgb"].values[0].astype(int)
+    assert np.abs(got - _rgb8(direct.rgb)).max() <= 1
