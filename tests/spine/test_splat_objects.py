@@ -17,6 +17,15 @@ CAMERA = (
 )
 
 
+def _camera():
+    """CAMERA at the draft preset's resolution, as render builds it."""
+    from nodes.render import cameras_for
+
+    ref = {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0], "fov_deg": 40,
+           "width": 72, "height": 56}  # fmt: skip
+    return cameras_for({"reference": ref, "orbit": None}, {"resolution_scale": 0.5}, None)[0]
+
+
 def _rgb8(x):
     return np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8)
 
@@ -98,7 +107,6 @@ def test_sh_splat_rigid_body_renders_as_transform_splats(tmp_path):
     from cp4d_graph import open_scene
     from cp4d_graph.scene.geometry import rotation_matrix
     from cp4d_graph.splats import read_splats, render, transform_splats
-    from nodes.render import cameras_for
 
     half = np.array([0.1, 0.08, 0.06])
     pts = _box_surface(half, 7)
@@ -120,11 +128,7 @@ def test_sh_splat_rigid_body_renders_as_transform_splats(tmp_path):
     mean = file["position"].values.mean(axis=0)
     com_m = sim["body_com_offset"].sel(object="crate").values
     assert np.linalg.norm(com_m) > 1e-3  # the hull centroid is off the Gaussians' mean
-    cam, _ = cameras_for(
-        {"reference": {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0],
-                       "fov_deg": 40, "width": 72, "height": 56}, "orbit": None},
-        {"resolution_scale": 0.5}, None,
-    )  # fmt: skip
+    cam = _camera()
     q = sim["orientation"].sel(object="crate").values
     com = sim["com"].sel(object="crate").values
     assert np.ptp(q, axis=0).max() > 0.3  # it really turns
@@ -174,7 +178,6 @@ def test_off_centre_mesh_rests_where_the_scene_puts_it(tmp_path):
 
     from cp4d_graph import open_scene
     from cp4d_graph.splats import render, splats_from_mesh
-    from nodes.render import cameras_for
 
     _l_prism(tmp_path / "ell.stl", (1.5, -0.7, 2.0))
     m = trimesh.load(tmp_path / "ell.stl", force="mesh")
@@ -196,11 +199,7 @@ def test_off_centre_mesh_rests_where_the_scene_puts_it(tmp_path):
     assert np.abs(q - [1, 0, 0, 0]).max() < 1e-2
     # Render: the file's mesh moved so its centroid is at the scene's position.
     m.apply_translation(np.array([0.02, y0, 0.01]) - c)
-    cam, _ = cameras_for(
-        {"reference": {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0],
-                       "fov_deg": 40, "width": 72, "height": 56}, "orbit": None},
-        {"resolution_scale": 0.5}, None,
-    )  # fmt: skip
+    cam = _camera()
     direct = render(splats_from_mesh(m, 1500, seed=11), cam, background=(1, 1, 1))
     got, want = out["reference_alpha"].values[-1] > 0.5, direct.alpha > 0.5
     assert (got & want).sum() / (got | want).sum() > 0.85
@@ -216,7 +215,6 @@ def test_elastic_splat_object_end_to_end(tmp_path):
 
     from cp4d_graph import open_scene
     from cp4d_graph.splats import read_splats, render, transform_splats
-    from nodes.render import cameras_for
 
     g = (np.arange(7) - 3) * 0.02
     pts = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + [0.4, 0.1, -0.3]
@@ -243,11 +241,7 @@ def test_elastic_splat_object_end_to_end(tmp_path):
     assert y.min() > -0.005  # the ground holds it
     assert bool(met["valid"]) and np.isfinite(sim["F"].values).all()
     file = read_splats(tmp_path / "jelly.ply")
-    cam, _ = cameras_for(
-        {"reference": {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0],
-                       "fov_deg": 40, "width": 72, "height": 56}, "orbit": None},
-        {"resolution_scale": 0.5}, None,
-    )  # fmt: skip
+    cam = _camera()
     direct = render(
         transform_splats(file, t=[0, 0.15, 0] - pts.mean(axis=0)), cam, background=(1, 1, 1)
     )
@@ -260,7 +254,6 @@ def test_sh_background_ply_keeps_its_sh(tmp_path):
     """A user 3DGS background of SH degree 2: compose keeps its SH and the render shows them."""
     from cp4d_graph import open_scene
     from cp4d_graph.splats import concat_splats, make_splats, read_splats, render
-    from nodes.render import cameras_for
 
     g = np.linspace(-0.4, 0.4, 15)
     floor = np.stack(np.meshgrid(g, [0.0], g - 0.2, indexing="ij"), -1).reshape(-1, 3)
@@ -279,11 +272,7 @@ def test_sh_background_ply_keeps_its_sh(tmp_path):
     lift, sim = arts["lift"], arts["simulate"]
     ball = make_splats(lift["position"].values + sim["com"].values[0, 0], lift["scale"].values,
                        lift["rotation"].values, lift["opacity"].values, lift["color"].values)  # fmt: skip
-    cam, _ = cameras_for(
-        {"reference": {"position": [0.0, 0.45, 1.4], "look_at": [0, 0.3, 0], "up": [0, 1, 0],
-                       "fov_deg": 40, "width": 72, "height": 56}, "orbit": None},
-        {"resolution_scale": 0.5}, None,
-    )  # fmt: skip
+    cam = _camera()
     direct = render(concat_splats([bg, ball]), cam, background=(1, 1, 1))
     got = arts["render"]["reference_rgb"].values[0].astype(int)
     assert np.abs(got - _rgb8(direct.rgb)).max() <= 1
