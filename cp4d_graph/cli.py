@@ -184,7 +184,31 @@ def _cmd_build(args, dataset: bool) -> int:
     )
     _summary(report)
     print(f"store: {store.url}")
+    if not dataset:
+        _print_outputs(store, report)
     return EXIT_OK if report.ok else EXIT_FAILED
+
+
+_VIDEO_SUFFIXES = (".mp4", ".gif", ".webm")
+
+
+def _print_outputs(store, report, out=sys.stdout) -> None:
+    """List the side files that a one-scene build produced: videos by path, the rest counted.
+
+    Generic over pipelines: whatever a stage wrote to its ``files_dir`` is an output.
+    """
+    for scene, rec in report.records.items():
+        for stage, st in rec.get("stages", {}).items():
+            if st.get("status") != "ok":
+                continue
+            files = store.files(st["node"], st["key"])
+            videos = {n: p for n, p in files.items() if n.lower().endswith(_VIDEO_SUFFIXES)}
+            for name, path in videos.items():
+                print(f"{scene} {stage} {name}: {path}", file=out)
+            rest = len(files) - len(videos)
+            if rest:
+                folder = store.path(st["node"], st["key"])
+                print(f"{scene} {stage}: {rest} more file(s) under {folder}", file=out)
 
 
 def _cmd_status(args) -> int:

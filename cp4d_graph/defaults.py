@@ -1,12 +1,13 @@
 """Project-wide defaults, in one place.
 
 ``DEFAULT_PIPELINE`` is the pipeline that ``cp4d`` builds when neither ``--pipeline``
-nor ``$CP4D_PIPELINE`` names one. Switch it here when the real pipeline lands.
+nor ``$CP4D_PIPELINE`` names one: the scene pipeline of issue 7 (lift -> simulate ->
+compose -> render -> metrics). The engine's example pipeline is ``nodes.examples:PIPELINE``.
 """
 
 from __future__ import annotations
 
-DEFAULT_PIPELINE = "nodes.examples:PIPELINE"
+DEFAULT_PIPELINE = "nodes.pipeline:PIPELINE"
 
 # The store used when neither --store nor $CP4D_STORE is given (relative to the cwd).
 DEFAULT_STORE = ".cp4d/store"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import pytest
 
@@ -83,3 +84,26 @@ def test_recompute_is_bit_identical_including_noise_and_video(tmp_path):
         )
     assert digests[0] == digests[1]
     assert ("render", "files/heat.mp4") in digests[0] and ("initial", "u0/c/0/0") in digests[0]
+
+
+def test_run_prints_each_video_path_that_exists(tmp_path):
+    from tests.engine.engine_helpers import cp4d
+
+    store = tmp_path / "store"
+    scene = tmp_path / "heat-a.yaml"
+    scene.write_text(
+        "name: heat-a\ngrid: {n: 16, length: 1.0}\n"
+        "heat: {alpha: 0.01, modes: [1, 1], t_end: 0.1, frames: 3, amplitude: 1.0}\n"
+        "render: {fps: 10}\n"
+    )
+    out = cp4d(
+        "run", str(scene), "--pipeline", "nodes.examples:PIPELINE", "--store", str(store), "-q",
+        check=True,
+    )  # fmt: skip
+    lines = [ln for ln in out.stdout.splitlines() if ln.endswith(".mp4")]
+    assert lines, out.stdout
+    for ln in lines:
+        scene_name, stage, rest = ln.split(" ", 2)
+        path = rest.split(": ", 1)[1]
+        assert scene_name == "heat-a"
+        assert os.path.getsize(path) > 0 and str(store) in path
