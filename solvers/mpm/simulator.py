@@ -496,6 +496,17 @@ class MPMSimulator:
             else float(np.sqrt((self.v.astype(np.float64) ** 2).sum(axis=1).max()))
         )
 
+    def stable_dt(self) -> float:
+        """The substep bound of the current state: min(wave_cfl dx / c_p, cfl dx / v_max),
+        with c_p including the snow hardening (what advance_frame uses; for lockstep drivers)."""
+        self.plan()
+        p, d = self.preset, self.domain
+        dt = p.wave_cfl * d.dx / math.sqrt(K.max_wave_speed2(self.Jp, self.mat, self.mp))
+        vmax = float(np.sqrt((self.v.astype(np.float64) ** 2).sum(axis=1).max()))
+        if vmax > 0:
+            dt = min(dt, p.cfl * d.dx / vmax)
+        return dt
+
     def advance_frame(self) -> dict:
         """Advance one frame (1/fps) with automatic substeps; returns its diagnostics."""
         self.plan()

@@ -214,3 +214,12 @@ def test_bit_identical_for_any_thread_count(monkeypatch):
     finally:
         numba.set_num_threads(n0)
     assert all(r == results[0] for r in results)
+
+
+def test_stable_dt_is_the_wave_and_cfl_bound():
+    m = ElasticMaterial(E=1e5, nu=0.3, rho=1000)
+    obj = MPMObject("cube", m, Box((0, 0, 0), (0.1, 0.1, 0.1)), (2.0, 0, 0))
+    sim = MPMSimulator([obj], preset=SWEEP, fps=60, duration=0.1)
+    dx = sim.plan().dx
+    expected = min(SWEEP.wave_cfl * dx / m.wave_speed, SWEEP.cfl * dx / 2.0)
+    assert sim.stable_dt() == pytest.approx(expected, rel=1e-12)
