@@ -233,3 +233,42 @@ def test_sand_column_collapses_to_its_friction_angle():
     angle = _pile_angle(30.0)
     print(f"angle of repose {angle:.1f} deg for a 30 deg friction angle")
     assert abs(angle - 30.0) <= 5.0
+
+
+def test_snow_compacts_on_impact_and_carries_stress():
+    """A snow block hitting the ground compacts plastically (J_p < 1 stays after the
+    impact) and its elastic part carries stress (snow is not stress-free). Where the
+    rebound pulls the block off the sticky ground it fractures instead (J_p > 1, softer)."""
+    from solvers.mpm import SnowMaterial
+
+    snow = SnowMaterial(E=1.4e4, nu=0.2, rho=400)
+    obj = MPMObject("snow", snow, Box((0, 0.01, 0), (0.1, 0.11, 0.1)), (0, -3.0, 0))
+    sim = MPMSimulator(
+        [obj], preset=TINY, colliders=_ground(BoundaryCondition.STICKY), fps=60, duration=0.2
+    )
+    outs = sim.run()
+    assert sim.Jp.min() < 1.0 - 0.5 * snow.theta_c  # permanent compaction
+    assert max(o.diagnostics["elastic_energy"] for o in outs) > 0.0
+    assert np.abs(sim.tau).max() > 0.0
+    assert np.all(np.isfinite(sim.x))
+    # singular values of F_E stay in the clamp interval
+    s = np.linalg.svd(sim.F, compute_uv=False)
+    assert s.max() <= 1 + snow.theta_s + 1e-9 and s.min() >= 1 - snow.theta_c - 1e-9
+
+
+@pytest.mark.parametrize("model", ["fixed_corotated", "neo_hookean", "stvk_hencky"])
+def test_each_elastic_model_rebounds_without_energy_gain(model):
+    mat = ElasticMaterial(E=2e4, nu=0.3, rho=1000, model=model)
+    obj = MPMObject("jelly", mat, Box((0, 0.02, 0), (0.1, 0.12, 0.1)), (0, -1.0, 0))
+    sim = MPMSimulator(
+        [obj], preset=TINY, colliders=_ground(BoundaryCondition.SLIP), fps=60, duration=0.3
+    )
+    sim.plan()
+    e0 = sim.diagnostics()["total_energy"]
+    outs = sim.run()
+    assert max(o.diagnostics["total_energy"] for o in outs) <= e0 + 0.01 * abs(e0)
+    assert max(o.diagnostics["elastic_energy"] for o in outs) > 0.0  # it was compressed
+    assert (
+        max(o.diagnostics["J_max"] for o in outs) < 1.5
+        and min(o.diagnostics["J_min"] for o in outs) > 0.5
+    )
