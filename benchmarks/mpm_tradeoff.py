@@ -65,7 +65,9 @@ def drop_errors(preset) -> tuple[float, float, float, int]:
     """Free fall of a cube for 0.2 s (centre-of-mass error), then the volume drift of the
     same cube spinning freely (omega = 3 rad/s, zero gravity) for 0.8 s: |mean J - 1|
     (the centrifugal stretch rho omega^2 r^2 / E is below 1e-4 here, so this is numerical)."""
-    obj = MPMObject("cube", ElasticMaterial(E=1e5, nu=0.3, rho=1000), Box((0, 1.0, 0), (0.2, 1.2, 0.2)))
+    obj = MPMObject(
+        "cube", ElasticMaterial(E=1e5, nu=0.3, rho=1000), Box((0, 1.0, 0), (0.2, 1.2, 0.2))
+    )
     sim = MPMSimulator([obj], preset=preset, fps=50, duration=0.2)
     sim.plan()
     m = sim.mass
