@@ -42,12 +42,15 @@ _GROUP_JSON = json.dumps({"zarr_format": 3, "node_type": "group", "attributes": 
 _CHUNK = 1 << 20
 
 
-# Targeted, process-wide: catch_warnings() is not thread-safe, and these two are known.
+# Targeted, process-wide: catch_warnings() is not thread-safe, and these are known.
 # Consolidated metadata is what makes opening an artifact one read; files/ holds side
-# files that are deliberately not Zarr nodes.
+# files that are deliberately not Zarr nodes. Fixed-width unicode arrays (object names
+# as coordinates) have no final Zarr v3 spec yet; zarr-python and xarray read them, and
+# warning on every artifact would bury real messages.
 def _quiet() -> None:
     warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
     warnings.filterwarnings("ignore", message="Object at .* is not recognized as a component")
+    warnings.filterwarnings("ignore", message=r"The data type \(FixedLengthUTF32")
 
 
 _quiet()
