@@ -616,7 +616,7 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
                 + (S[a, 2] + cf[c, C_RA + 2]) * uz
             )
             height[c] = -np.inf if b < 0 else h
-    order = np.argsort(height)
+    order = np.argsort(height, kind="mergesort")
     for r in range(nc):
         c = order[r]
         if height[c] == np.inf:
@@ -807,12 +807,20 @@ def substep(
             dx = S[a, 0] - S[b, 0]
             dy = S[a, 1] - S[b, 1]
             dz = S[a, 2] - S[b, 2]
-            reach = F[a, F_RB] + F[b, F_RB] + (speed[a] + speed[b]) * dt + skin
+            # bound on the closing speed of any two points: relative COM velocity plus spin
+            sp = 0.0
+            if speed[a] > 0.0 or speed[b] > 0.0:
+                sp = math.sqrt(
+                    (S[a, 7] - S[b, 7]) ** 2 + (S[a, 8] - S[b, 8]) ** 2 + (S[a, 9] - S[b, 9]) ** 2
+                )
+                for x in (a, b):
+                    if speed[x] > 0.0:
+                        sp += math.sqrt(S[x, 10] ** 2 + S[x, 11] ** 2 + S[x, 12] ** 2) * F[x, F_RB]
+            reach = F[a, F_RB] + F[b, F_RB] + sp * dt + skin
             if dx * dx + dy * dy + dz * dz > reach * reach:
                 continue
             # a sleeping body hit by a moving one wakes up (from the next substep on)
             start = nc
-            sp = speed[a] + speed[b]
             if K[a, K_KIND] == SPHERE:
                 nc = _narrow(
                     a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, sp, ci, cf, nc
