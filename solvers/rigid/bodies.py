@@ -310,6 +310,43 @@ class Body:
         return cls(mesh_shape(_hull(np.asarray(means, float)), mp.com, max_particles), mp, **kw)
 
     @classmethod
+    def from_splats(
+        cls,
+        means,
+        scales,
+        rotations,
+        density=None,
+        mass=None,
+        weights=None,
+        inertia_from: str = "gaussians",
+        max_particles: int = 400,
+        **kw,
+    ) -> Body:
+        """A body from 3D Gaussian splats (means (P, 3), scales (P, 3), rotations (P, 4) wxyz).
+
+        The mass is `mass`, or `density` times the volume of the splats' convex hull, shared
+        over the Gaussians in proportion to `weights` (e.g. opacities; default equal).
+        inertia_from="gaussians" is the paper's sum over the Gaussians (plus each one's own
+        covariance); splats that only cover the surface make that a shell's inertia, so
+        inertia_from="hull" takes the exact solid inertia of the convex hull instead. The
+        collision shape is the hull either way.
+        """
+        x = np.asarray(means, dtype=np.float64)
+        hull = _hull(x)
+        M = _mass._density_or_mass(float(hull.volume), density, mass)
+        w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=np.float64)
+        if w.shape != (len(x),) or not (np.isfinite(w).all() and (w >= 0).all() and w.sum() > 0):
+            raise ConfigError(f"splat weights must be (P,) = ({len(x)},), >= 0 with a positive sum")
+        if inertia_from == "gaussians":
+            cov = _mass.gaussian_covariances(scales, rotations)
+            mp = _mass.mass_from_gaussians(x, cov, M * w / w.sum())
+        elif inertia_from == "hull":
+            mp = _mass.mass_from_mesh(hull, mass=M)
+        else:
+            raise ConfigError(f"inertia_from must be 'gaussians' or 'hull', got {inertia_from!r}")
+        return cls(mesh_shape(hull, mp.com, max_particles), mp, **kw)
+
+    @classmethod
     def from_mass_properties(cls, mass: MassProperties, shape: Shape, **kw) -> Body:
         """Explicit mass properties with any shape (the shape is taken as centred on the COM)."""
         return cls(shape, mass, **kw)

@@ -114,3 +114,24 @@ def test_gaussian_covariances_from_scales_and_rotations():
     q = np.array([[np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]])  # 90 deg about z: x <-> y
     cov = gaussian_covariances(s, q)[0]
     np.testing.assert_allclose(cov, np.diag([0.04, 0.01, 0.09]), atol=1e-15)
+
+
+def test_from_splats_filled_agrees_with_hull_and_shell_does_not():
+    rng = np.random.default_rng(2)
+    half = np.array([0.2, 0.1, 0.05])
+    filled = rng.uniform(-1, 1, size=(4000, 3)) * half
+    sc = np.full((4000, 3), 1e-4)
+    rot = np.tile([1.0, 0, 0, 0], (4000, 1))
+    a = Body.from_splats(filled, sc, rot, density=1000.0)
+    b = Body.from_splats(filled, sc, rot, density=1000.0, inertia_from="hull")
+    assert agreement(b.mass, a.mass)["inertia"] < 0.06  # 4000 random samples: a few % noise
+    exact = mass_box(half, density=1000.0)
+    assert agreement(exact, b.mass)["mass"] < 0.03  # the hull of the samples is a little smaller
+    # splats on the surface only: the particle sums give a shell, the hull a solid
+    shell = filled.copy()
+    axis = np.abs(shell / half).argmax(1)
+    shell[np.arange(4000), axis] = np.sign(shell[np.arange(4000), axis]) * half[axis]
+    s = Body.from_splats(shell, sc, rot, density=1000.0)
+    assert agreement(exact, s.mass)["inertia"] > 0.2
+    with pytest.raises(ConfigError, match="inertia_from"):
+        Body.from_splats(filled, sc, rot, density=1000.0, inertia_from="box")
