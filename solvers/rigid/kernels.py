@@ -603,6 +603,7 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
         return
     ux, uy, uz = -grav[0] / g, -grav[1] / g, -grav[2] / g
     height = np.empty(nc)
+    n_support = 0
     for c in range(nc):
         a = ci[c, 0]
         b = ci[c, 1]
@@ -610,12 +611,15 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
         if cf[c, C_BNC] != 0.0 or (b >= 0 and abs(un) < 0.5) or (b < 0 and un < 0.5):
             height[c] = np.inf
         else:
+            n_support += b >= 0
             h = (
                 (S[a, 0] + cf[c, C_RA]) * ux
                 + (S[a, 1] + cf[c, C_RA + 1]) * uy
                 + (S[a, 2] + cf[c, C_RA + 2]) * uz
             )
             height[c] = -np.inf if b < 0 else h
+    if n_support == 0:  # nothing stacked on another body: the main sweeps are all there is
+        return
     order = np.argsort(height, kind="mergesort")
     for r in range(nc):
         c = order[r]
