@@ -210,9 +210,17 @@ class World:
                 gdata.append(np.ascontiguousarray(phi, dtype=np.float64).ravel())
                 goff += phi.size
         self.S, self.F, self.K, self.Ib, self.Ibinv = S, F, K, Ib, Ibinv
+        old = (
+            getattr(self, "ext", None),
+            getattr(self, "sleep", None),
+            getattr(self, "sleep_t", None),
+        )
         self.ext = np.zeros((N, 6))
         self.sleep = np.zeros(N, dtype=np.int64)
         self.sleep_t = np.zeros(N)
+        if old[0] is not None:  # bodies added to a running world keep their forces and sleep
+            n = len(old[0])
+            self.ext[:n], self.sleep[:n], self.sleep_t[:n] = old
         self.poff = np.asarray(poff, dtype=np.int64)
         self.ppos = np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
         self.prad = np.ascontiguousarray(np.concatenate(rads), dtype=np.float64)

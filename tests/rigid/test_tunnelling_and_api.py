@@ -166,3 +166,16 @@ def test_contact_buffer_overflow_regrows_and_replays_the_frame():
     # equal up to the solver tolerance: a replayed frame starts without warm-start impulses
     np.testing.assert_allclose(run.position, ref.position, atol=1e-6)
     np.testing.assert_allclose(run.max_penetration, ref.max_penetration, atol=1e-6)
+
+
+def test_adding_a_body_to_a_running_world_keeps_the_others_state():
+    w = World(colliders=ground())
+    w.add(Body.sphere(0.1, mass=1, position=(0, 1, 0), name="a"))
+    w.set_force("a", force=(1.0, 0, 0))
+    w.run(10, 60)
+    s = w.state()[0].copy()
+    w.add(Body.sphere(0.1, mass=1, position=(3, 1, 0), name="b"))
+    np.testing.assert_array_equal(w.state()[0], s)
+    np.testing.assert_array_equal(w.ext[0, :3], [1.0, 0, 0])
+    run = w.run(10, 60)
+    assert run.position.shape == (11, 2, 3) and run.velocity[-1, 0, 0] > s[7]
