@@ -73,6 +73,9 @@ NPRM = 14
 _STICKY, _SLIP = 0, 1
 
 STATUS_OK, STATUS_OVERFLOW, STATUS_NAN = 0, 1, 2
+# plane-only culling of contact particles (see _static_contacts)
+_MAX_CULL_PLANES = 16
+_CULL_MARGIN = 1e-9
 
 
 @njit(cache=True, nogil=True)
@@ -279,13 +282,39 @@ def _narrow(a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, speed, c
 
 @njit(cache=True, nogil=True)
 def _static_contacts(
-    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
-):
+    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc,
+    cull_d, cull_n,
+):  # fmt: skip
     C = ci.shape[0]
     px, py, pz = S[i, 0], S[i, 1], S[i, 2]
     reach = skin + speed * dt
+    # Planes only (the common ground-plane scene): a particle's distance to plane k is
+    # d_k + (R^T n_k) . r, three products per plane in the body frame, so the particles out
+    # of reach of every plane (the upper half of a resting box) are dropped before their
+    # rotation and query. The margin covers the rounding difference to the exact distance
+    # that query computes, so the culled ones are exactly those it would reject.
+    n_pl = planes.shape[0]
+    cull = fields.shape[0] == 0 and n_pl <= _MAX_CULL_PLANES
+    if cull:
+        for k in range(n_pl):
+            pnx, pny, pnz = planes[k, 3], planes[k, 4], planes[k, 5]
+            cull_d[k] = (
+                (px - planes[k, 0]) * pnx + (py - planes[k, 1]) * pny + (pz - planes[k, 2]) * pnz
+            )
+            cull_n[k, 0] = R[i, 0, 0] * pnx + R[i, 1, 0] * pny + R[i, 2, 0] * pnz
+            cull_n[k, 1] = R[i, 0, 1] * pnx + R[i, 1, 1] * pny + R[i, 2, 1] * pnz
+            cull_n[k, 2] = R[i, 0, 2] * pnx + R[i, 1, 2] * pny + R[i, 2, 2] * pnz
     for p in range(poff[i], poff[i] + K[i, K_NSTAT]):
         rx, ry, rz = ppos[p, 0], ppos[p, 1], ppos[p, 2]
+        if cull:
+            far = reach + prad[p] + _CULL_MARGIN * (1.0 + abs(px) + abs(py) + abs(pz))
+            near = False
+            for k in range(n_pl):
+                if cull_d[k] + cull_n[k, 0] * rx + cull_n[k, 1] * ry + cull_n[k, 2] * rz <= far:
+                    near = True
+                    break
+            if not near:
+                continue
         ox = R[i, 0, 0] * rx + R[i, 0, 1] * ry + R[i, 0, 2] * rz
         oy = R[i, 1, 0] * rx + R[i, 1, 1] * ry + R[i, 1, 2] * rz
         oz = R[i, 2, 0] * rx + R[i, 2, 1] * ry + R[i, 2, 2] * rz
@@ -433,6 +462,8 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
     ux = -grav[0] / g if g > 0.0 else 0.0
     uy = -grav[1] / g if g > 0.0 else 0.0
     uz = -grav[2] / g if g > 0.0 else 0.0
+    j_last = 0
+    key_last = -1
     for c in range(nc):
         a = ci[c, 0]
         b = ci[c, 1]
@@ -501,7 +532,17 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         cf[c, C_JT2] = 0.0
         if npv > 0 and not bouncing:
             key = contact_key(ci, c, N, P)
-            j = np.searchsorted(pkey[:npv], key)
+            # Contacts are made body by body, particle by particle, so their keys mostly
+            # come in the sorted order of last substep's: walk on from the last match
+            # (a few steps), and binary-search only when the walk does not find it.
+            j = j_last if key > key_last else 0
+            stop = min(j + 8, npv)
+            while j < stop and pkey[j] < key:
+                j += 1
+            if j == stop and j < npv:
+                j += np.searchsorted(pkey[j:npv], key)
+            j_last = j
+            key_last = key
             if j < npv and pkey[j] == key:
                 px = pimp[j, 0] * ratio
                 py = pimp[j, 1] * ratio
@@ -564,9 +605,13 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
     if prm[P_SHOCK] > 0.0:
         shock_propagation(S, im, Iw, ci, cf, nc, grav, C_JN, C_TGT)
     keys = np.empty(nc, dtype=np.int64)
+    ordered = True
     for c in range(nc):
         keys[c] = contact_key(ci, c, N, P)
-    order = np.argsort(keys)
+        if c > 0 and keys[c] < keys[c - 1]:
+            ordered = False
+    # keys are unique, so an already ordered list (static contacts only) needs no sort
+    order = np.arange(nc) if ordered else np.argsort(keys)
     for r in range(nc):
         c = order[r]
         pkey[r] = keys[c]
@@ -764,6 +809,8 @@ def substep(
         speed[i] = 0.0 if asleep else vv + ww * F[i, F_RB]
     # (2) contacts with static colliders
     nc = 0
+    cull_d = np.empty(_MAX_CULL_PLANES)
+    cull_n = np.empty((_MAX_CULL_PLANES, 3))
     for i in range(N):
         if active[i] and planes.shape[0] + fields.shape[0] > 0:
             nc = _static_contacts(
@@ -785,6 +832,8 @@ def substep(
                 ci,
                 cf,
                 nc,
+                cull_d,
+                cull_n,
             )
             if nc < 0:
                 out[0] = STATUS_OVERFLOW
