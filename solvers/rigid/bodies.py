@@ -46,6 +46,10 @@ class Shape:
     n_static: int | None = None
     """Only the first n_static particles meet static colliders (None: all). The set-back face
     outlines only break SDF ties between bodies; a plane or field normal has no such tie."""
+    n_plane: int | None = None
+    """Only the first n_plane particles meet static colliders when those are all planes
+    (None: n_static). Against a plane the deepest point of a convex polytope is a vertex,
+    so a box's 8 corners find every plane contact its edge samples would."""
 
     @property
     def kind_name(self) -> str:
@@ -121,6 +125,7 @@ def box_shape(half_extents, spacing: float | None = None) -> Shape:
         float(np.linalg.norm(h)),
         2 * h.min(),
         n_static=n_static,
+        n_plane=8,  # the corners come first
     )
 
 

@@ -3,7 +3,8 @@
 Array layout (N bodies, P contact particles, C contact slots):
   S (N, 13)   state: p (COM, world) 0:3, q (wxyz) 3:7, v 7:10, w (world) 10:13
   F (N, 12)   floats: see the F_* columns
-  K (N, 4)    ints: shape kind, can_sleep, fixed, particles used against static colliders
+  K (N, 5)    ints: shape kind, can_sleep, fixed, particles used against static colliders,
+              and against static sets of planes only (Shape.n_plane)
   Ib, Ibinv (N, 3, 3)  inertia and its inverse about the COM, in the body frame
   ext (N, 6)  user force and torque (world)
   poff (N+1), ppos (P, 3), prad (P,)  contact particles in the COM frame, with radii
@@ -28,7 +29,7 @@ from solvers.rigid.sdf import SPHERE, body_sdf
 F_INVM, F_E, F_MUS, F_MUD, F_LD, F_AD, F_GS, F_RB, F_S0 = 0, 1, 2, 3, 4, 5, 6, 7, 8
 NF = 12
 # K columns
-K_KIND, K_SLEEP, K_FIXED, K_NSTAT = 0, 1, 2, 3
+K_KIND, K_SLEEP, K_FIXED, K_NSTAT, K_NPLANE = 0, 1, 2, 3, 4
 # cf columns
 C_N, C_T1, C_T2, C_RA, C_RB, C_VC = 0, 3, 6, 9, 12, 15
 (
@@ -294,7 +295,9 @@ def _static_contacts(
     # rotation and query. The margin covers the rounding difference to the exact distance
     # that query computes, so the culled ones are exactly those it would reject.
     n_pl = planes.shape[0]
-    cull = fields.shape[0] == 0 and n_pl <= _MAX_CULL_PLANES
+    planes_only = fields.shape[0] == 0
+    cull = planes_only and n_pl <= _MAX_CULL_PLANES
+    n_use = K[i, K_NPLANE] if planes_only else K[i, K_NSTAT]
     if cull:
         for k in range(n_pl):
             pnx, pny, pnz = planes[k, 3], planes[k, 4], planes[k, 5]
@@ -304,7 +307,7 @@ def _static_contacts(
             cull_n[k, 0] = R[i, 0, 0] * pnx + R[i, 1, 0] * pny + R[i, 2, 0] * pnz
             cull_n[k, 1] = R[i, 0, 1] * pnx + R[i, 1, 1] * pny + R[i, 2, 1] * pnz
             cull_n[k, 2] = R[i, 0, 2] * pnx + R[i, 1, 2] * pny + R[i, 2, 2] * pnz
-    for p in range(poff[i], poff[i] + K[i, K_NSTAT]):
+    for p in range(poff[i], poff[i] + n_use):
         rx, ry, rz = ppos[p, 0], ppos[p, 1], ppos[p, 2]
         if cull:
             far = reach + prad[p] + _CULL_MARGIN * (1.0 + abs(px) + abs(py) + abs(pz))

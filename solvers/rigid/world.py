@@ -178,7 +178,7 @@ class World:
         N = len(self.bodies)
         S = np.zeros((N, 13))
         F = np.zeros((N, k.NF))
-        K = np.zeros((N, 4), dtype=np.int64)
+        K = np.zeros((N, 5), dtype=np.int64)
         Ib = np.zeros((N, 3, 3))
         Ibinv = np.zeros((N, 3, 3))
         parts, rads, poff = [], [], [0]
@@ -197,7 +197,8 @@ class World:
             F[i, k.F_RB] = b.shape.bound_radius
             F[i, k.F_S0 : k.F_S0 + 4] = b.shape.params
             n_static = len(b.shape.particles) if b.shape.n_static is None else b.shape.n_static
-            K[i] = (b.shape.kind, int(b.can_sleep), int(b.fixed), n_static)
+            n_plane = n_static if b.shape.n_plane is None else min(b.shape.n_plane, n_static)
+            K[i] = (b.shape.kind, int(b.can_sleep), int(b.fixed), n_static, n_plane)
             Ib[i] = b.mass.inertia
             if not b.fixed:
                 Ibinv[i] = np.linalg.inv(b.mass.inertia)

@@ -12,7 +12,7 @@ def _reference_contacts(w, i, planes, fields, data, poses, dt, skin, speed):
     S, R = w.S, w.R
     out = []
     reach = skin + speed * dt
-    for p in range(w.poff[i], w.poff[i] + w.K[i, k.K_NSTAT]):
+    for p in range(w.poff[i], w.poff[i] + w.K[i, k.K_NPLANE]):
         r = [float(x) for x in w.ppos[p]]
         # the kernel's arithmetic, term by term, so that the distances agree to the bit
         o = [R[i, a, 0] * r[0] + R[i, a, 1] * r[1] + R[i, a, 2] * r[2] for a in range(3)]
@@ -73,3 +73,25 @@ def test_plane_culling_keeps_exactly_the_contacts_query_makes():
             assert [(int(ci[j, 2]), cf[j, k.C_PHI]) for j in range(nc)] == ref
             n_contacts += nc
     assert n_contacts > 100  # the poses do make contacts
+
+
+def test_box_corners_are_its_deepest_points_against_any_plane():
+    """Why a box meets planes with its 8 corners only (Shape.n_plane): no edge sample is
+    ever deeper than the deepest corner, whatever the pose and the plane."""
+    b = Body.box((0.1, 0.05, 0.02), mass=1.0, edge_spacing=0.01).shape
+    assert b.n_plane == 8 and b.n_static > 8
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        w, x, y, z = q
+        R = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        n = rng.normal(size=3)
+        d = (b.particles[: b.n_static] @ R.T) @ (n / np.linalg.norm(n))
+        assert d[:8].min() <= d.min() + 1e-15
