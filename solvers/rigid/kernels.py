@@ -3,7 +3,8 @@
 Array layout (N bodies, P contact particles, C contact slots):
   S (N, 13)   state: p (COM, world) 0:3, q (wxyz) 3:7, v 7:10, w (world) 10:13
   F (N, 12)   floats: see the F_* columns
-  K (N, 4)    ints: shape kind, can_sleep, fixed, particles used against static colliders
+  K (N, 5)    ints: shape kind, can_sleep, fixed, particles used against static colliders,
+              and against static sets of planes only (Shape.n_plane)
   Ib, Ibinv (N, 3, 3)  inertia and its inverse about the COM, in the body frame
   ext (N, 6)  user force and torque (world)
   poff (N+1), ppos (P, 3), prad (P,)  contact particles in the COM frame, with radii
@@ -28,7 +29,7 @@ from solvers.rigid.sdf import SPHERE, body_sdf
 F_INVM, F_E, F_MUS, F_MUD, F_LD, F_AD, F_GS, F_RB, F_S0 = 0, 1, 2, 3, 4, 5, 6, 7, 8
 NF = 12
 # K columns
-K_KIND, K_SLEEP, K_FIXED, K_NSTAT = 0, 1, 2, 3
+K_KIND, K_SLEEP, K_FIXED, K_NSTAT, K_NPLANE = 0, 1, 2, 3, 4
 # cf columns
 C_N, C_T1, C_T2, C_RA, C_RB, C_VC = 0, 3, 6, 9, 12, 15
 (
@@ -73,6 +74,9 @@ NPRM = 14
 _STICKY, _SLIP = 0, 1
 
 STATUS_OK, STATUS_OVERFLOW, STATUS_NAN = 0, 1, 2
+# plane-only culling of contact particles (see _static_contacts)
+_MAX_CULL_PLANES = 16
+_CULL_MARGIN = 1e-9
 
 
 @njit(cache=True, nogil=True)
@@ -279,13 +283,41 @@ def _narrow(a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, speed, c
 
 @njit(cache=True, nogil=True)
 def _static_contacts(
-    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc
-):
+    i, S, R, F, K, poff, ppos, prad, planes, fields, cdata, cposes, dt, skin, speed, ci, cf, nc,
+    cull_d, cull_n,
+):  # fmt: skip
     C = ci.shape[0]
     px, py, pz = S[i, 0], S[i, 1], S[i, 2]
     reach = skin + speed * dt
-    for p in range(poff[i], poff[i] + K[i, K_NSTAT]):
+    # Planes only (the common ground-plane scene): a particle's distance to plane k is
+    # d_k + (R^T n_k) . r, three products per plane in the body frame, so the particles out
+    # of reach of every plane (the upper half of a resting box) are dropped before their
+    # rotation and query. The margin covers the rounding difference to the exact distance
+    # that query computes, so the culled ones are exactly those it would reject.
+    n_pl = planes.shape[0]
+    planes_only = fields.shape[0] == 0
+    cull = planes_only and n_pl <= _MAX_CULL_PLANES
+    n_use = K[i, K_NPLANE] if planes_only else K[i, K_NSTAT]
+    if cull:
+        for k in range(n_pl):
+            pnx, pny, pnz = planes[k, 3], planes[k, 4], planes[k, 5]
+            cull_d[k] = (
+                (px - planes[k, 0]) * pnx + (py - planes[k, 1]) * pny + (pz - planes[k, 2]) * pnz
+            )
+            cull_n[k, 0] = R[i, 0, 0] * pnx + R[i, 1, 0] * pny + R[i, 2, 0] * pnz
+            cull_n[k, 1] = R[i, 0, 1] * pnx + R[i, 1, 1] * pny + R[i, 2, 1] * pnz
+            cull_n[k, 2] = R[i, 0, 2] * pnx + R[i, 1, 2] * pny + R[i, 2, 2] * pnz
+    for p in range(poff[i], poff[i] + n_use):
         rx, ry, rz = ppos[p, 0], ppos[p, 1], ppos[p, 2]
+        if cull:
+            far = reach + prad[p] + _CULL_MARGIN * (1.0 + abs(px) + abs(py) + abs(pz))
+            near = False
+            for k in range(n_pl):
+                if cull_d[k] + cull_n[k, 0] * rx + cull_n[k, 1] * ry + cull_n[k, 2] * rz <= far:
+                    near = True
+                    break
+            if not near:
+                continue
         ox = R[i, 0, 0] * rx + R[i, 0, 1] * ry + R[i, 0, 2] * rz
         oy = R[i, 1, 0] * rx + R[i, 1, 1] * ry + R[i, 1, 2] * rz
         oz = R[i, 2, 0] * rx + R[i, 2, 1] * ry + R[i, 2, 2] * rz
@@ -433,6 +465,8 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
     ux = -grav[0] / g if g > 0.0 else 0.0
     uy = -grav[1] / g if g > 0.0 else 0.0
     uz = -grav[2] / g if g > 0.0 else 0.0
+    j_last = 0
+    key_last = -1
     for c in range(nc):
         a = ci[c, 0]
         b = ci[c, 1]
@@ -501,7 +535,17 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         cf[c, C_JT2] = 0.0
         if npv > 0 and not bouncing:
             key = contact_key(ci, c, N, P)
-            j = np.searchsorted(pkey[:npv], key)
+            # Contacts are made body by body, particle by particle, so their keys mostly
+            # come in the sorted order of last substep's: walk on from the last match
+            # (a few steps), and binary-search only when the walk does not find it.
+            j = j_last if key > key_last else 0
+            stop = min(j + 8, npv)
+            while j < stop and pkey[j] < key:
+                j += 1
+            if j == stop and j < npv:
+                j += np.searchsorted(pkey[j:npv], key)
+            j_last = j
+            key_last = key
             if j < npv and pkey[j] == key:
                 px = pimp[j, 0] * ratio
                 py = pimp[j, 1] * ratio
@@ -564,9 +608,13 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
     if prm[P_SHOCK] > 0.0:
         shock_propagation(S, im, Iw, ci, cf, nc, grav, C_JN, C_TGT)
     keys = np.empty(nc, dtype=np.int64)
+    ordered = True
     for c in range(nc):
         keys[c] = contact_key(ci, c, N, P)
-    order = np.argsort(keys)
+        if c > 0 and keys[c] < keys[c - 1]:
+            ordered = False
+    # keys are unique, so an already ordered list (static contacts only) needs no sort
+    order = np.arange(nc) if ordered else np.argsort(keys)
     for r in range(nc):
         c = order[r]
         pkey[r] = keys[c]
@@ -603,6 +651,7 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
         return
     ux, uy, uz = -grav[0] / g, -grav[1] / g, -grav[2] / g
     height = np.empty(nc)
+    n_support = 0
     for c in range(nc):
         a = ci[c, 0]
         b = ci[c, 1]
@@ -610,13 +659,16 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
         if cf[c, C_BNC] != 0.0 or (b >= 0 and abs(un) < 0.5) or (b < 0 and un < 0.5):
             height[c] = np.inf
         else:
+            n_support += b >= 0
             h = (
                 (S[a, 0] + cf[c, C_RA]) * ux
                 + (S[a, 1] + cf[c, C_RA + 1]) * uy
                 + (S[a, 2] + cf[c, C_RA + 2]) * uz
             )
             height[c] = -np.inf if b < 0 else h
-    order = np.argsort(height)
+    if n_support == 0:  # nothing stacked on another body: the main sweeps are all there is
+        return
+    order = np.argsort(height, kind="mergesort")
     for r in range(nc):
         c = order[r]
         if height[c] == np.inf:
@@ -760,6 +812,8 @@ def substep(
         speed[i] = 0.0 if asleep else vv + ww * F[i, F_RB]
     # (2) contacts with static colliders
     nc = 0
+    cull_d = np.empty(_MAX_CULL_PLANES)
+    cull_n = np.empty((_MAX_CULL_PLANES, 3))
     for i in range(N):
         if active[i] and planes.shape[0] + fields.shape[0] > 0:
             nc = _static_contacts(
@@ -781,6 +835,8 @@ def substep(
                 ci,
                 cf,
                 nc,
+                cull_d,
+                cull_n,
             )
             if nc < 0:
                 out[0] = STATUS_OVERFLOW
@@ -807,12 +863,20 @@ def substep(
             dx = S[a, 0] - S[b, 0]
             dy = S[a, 1] - S[b, 1]
             dz = S[a, 2] - S[b, 2]
-            reach = F[a, F_RB] + F[b, F_RB] + (speed[a] + speed[b]) * dt + skin
+            # bound on the closing speed of any two points: relative COM velocity plus spin
+            sp = 0.0
+            if speed[a] > 0.0 or speed[b] > 0.0:
+                sp = math.sqrt(
+                    (S[a, 7] - S[b, 7]) ** 2 + (S[a, 8] - S[b, 8]) ** 2 + (S[a, 9] - S[b, 9]) ** 2
+                )
+                for x in (a, b):
+                    if speed[x] > 0.0:
+                        sp += math.sqrt(S[x, 10] ** 2 + S[x, 11] ** 2 + S[x, 12] ** 2) * F[x, F_RB]
+            reach = F[a, F_RB] + F[b, F_RB] + sp * dt + skin
             if dx * dx + dy * dy + dz * dz > reach * reach:
                 continue
             # a sleeping body hit by a moving one wakes up (from the next substep on)
             start = nc
-            sp = speed[a] + speed[b]
             if K[a, K_KIND] == SPHERE:
                 nc = _narrow(
                     a, b, S, R, F, K, poff, ppos, prad, gmeta, gdata, dt, skin, sp, ci, cf, nc
