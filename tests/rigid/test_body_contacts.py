@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
-from rigid_helpers import body_up, ground
 
 from solvers.rigid import Body, World
+from tests.rigid.rigid_helpers import body_up, ground
 
 
 def test_head_on_equal_masses_exchange_velocities():

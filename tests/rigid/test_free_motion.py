@@ -1,9 +1,9 @@
 """Integration without contacts: torque-free rotation, gravity, forces, damping."""
 
 import numpy as np
-from rigid_helpers import G
 
 from solvers.rigid import Body, MassProperties, World, box_shape
+from tests.rigid.rigid_helpers import G
 
 
 def _body_frame_w(run):

@@ -4,10 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from rigid_helpers import G, apexes, ground
 
 from solvers.colliders import Colliders, sdf_box
 from solvers.rigid import Body, World
+from tests.rigid.rigid_helpers import G, apexes, ground
 
 
 def test_bounce_heights_follow_e_squared():

@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from rigid_helpers import ground
 
 from solvers.colliders import PoseTrack
 from solvers.errors import ConfigError, SimulationError
 from solvers.rigid import Body, World
+from tests.rigid.rigid_helpers import ground
 
 
 def test_50_m_s_impact_on_the_ground_stays_outside():
