@@ -379,6 +379,11 @@ class MPMSimulator:
         self.vol0 = vol.astype(dt)
         self.mass = (vol * rho).astype(dt)
         self.mp = mp
+        # material dispatch hoisted out of the particle loops where one kernel serves all
+        # (one J-fluid bulk modulus: several J-fluid objects of different E take the general path)
+        bulk = np.unique(mp[mat, cm.COL_BULK])
+        self.all_jfluid = bool(np.all(elastic == cm.J_FLUID)) and len(bulk) == 1
+        self.jfluid_bulk = dt.type(bulk[0]) if len(bulk) else dt.type(0)
         self.mpd = mp.astype(dt)
         self.kc = K.constants(dt)
         self.domain = domain
@@ -439,11 +444,18 @@ class MPMSimulator:
         if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
             self._raise_bad(int(bad))
         K.clear_grid(self.grid)
-        K.p2g(
-            self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass, self.mpd,
-            self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
-            self.slab_start, self.order, self.groups,
-        )  # fmt: skip
+        if self.all_jfluid:
+            K.p2g_jfluid(
+                self.x, self.v, self.C, self.Jp, self.vol0, self.mass, self.jfluid_bulk,
+                self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
+                self.slab_start, self.order, self.groups,
+            )  # fmt: skip
+        else:
+            K.p2g(
+                self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass,
+                self.mpd, self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
+                self.slab_start, self.order, self.groups,
+            )  # fmt: skip
         g = self.gravity
         if self.carr is None:
             K.grid_update_box(self.grid, dt, g[0], g[1], g[2], self.preset.bound)
@@ -456,10 +468,17 @@ class MPMSimulator:
                 a.planes, a.fields, a.data, a.poses, centers, self.imp,
             )  # fmt: skip
             imp = self.imp.sum(axis=0)
-        K.g2p(
-            self.x, self.v, self.C, self.F, self.tau, self.Jp, self.mat, self.mp, self.grid,
-            t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc, self.chunk_vmax2, self.chunk_bad,
-        )  # fmt: skip
+        if self.all_jfluid:
+            K.g2p_jfluid(
+                self.x, self.v, self.C, self.Jp, self.grid, t(o[0]), t(o[1]), t(o[2]),
+                t(inv_dx), t(dt), self.kc, self.chunk_vmax2, self.chunk_bad,
+            )  # fmt: skip
+        else:
+            K.g2p(
+                self.x, self.v, self.C, self.F, self.tau, self.Jp, self.mat, self.mp, self.grid,
+                t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc, self.chunk_vmax2,
+                self.chunk_bad,
+            )  # fmt: skip
         self.time += dt
         self._substep_in_frame += 1
         bad = self.chunk_bad[self.chunk_bad >= 0]

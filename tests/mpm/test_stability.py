@@ -9,7 +9,16 @@ import pytest
 
 from solvers.colliders import BoundaryCondition, Colliders
 from solvers.errors import ConfigError, InfeasibleSceneError, SimulationError
-from solvers.mpm import PRESETS, Box, ElasticMaterial, MPMObject, MPMSimulator, ParticleShape
+from solvers.mpm import (
+    PRESETS,
+    Box,
+    Domain,
+    ElasticMaterial,
+    JFluidMaterial,
+    MPMObject,
+    MPMSimulator,
+    ParticleShape,
+)
 
 SWEEP = PRESETS["draft"].with_(name="sweep", cells_across=3, max_substeps=150)
 
@@ -193,13 +202,18 @@ def test_domain_covers_only_the_reachable_region_and_dx_follows_the_smallest_obj
     assert d.n_nodes == sim.grid[..., 0].size
 
 
-def test_bit_identical_for_any_thread_count(monkeypatch):
+@pytest.mark.parametrize(
+    "material",
+    [ElasticMaterial(E=1e4, nu=0.3, rho=1000), JFluidMaterial(E=400.0, rho=1.0)],
+    ids=["elastic", "jfluid_fast_path"],
+)
+def test_bit_identical_for_any_thread_count(monkeypatch, material):
     from solvers.mpm import simulator
 
     monkeypatch.setattr(simulator, "SERIAL_BELOW", 0)  # really use the threads on a small scene
     obj = MPMObject(
         "cube",
-        ElasticMaterial(E=1e4, nu=0.3, rho=1000),
+        material,
         Box((0, 0.1, 0), (0.1, 0.2, 0.1)),
         (0.2, 0, 0.1),
     )
@@ -223,3 +237,44 @@ def test_stable_dt_is_the_wave_and_cfl_bound():
     dx = sim.plan().dx
     expected = min(SWEEP.wave_cfl * dx / m.wave_speed, SWEEP.cfl * dx / 2.0)
     assert sim.stable_dt() == pytest.approx(expected, rel=1e-12)
+
+
+def _anchor_sim(n_grid: int):
+    """Taichi mpm3d's workload (../shared/anchors/taichi_mpm3d.py): a 0.25^3 lattice cube
+    of J-fluid (E=400) on a unit-cube grid, float32, bound=3 box, gravity 9.8."""
+    dx = 1.0 / n_grid
+    g = (np.arange(n_grid // 2) + 0.5) * (0.5 * dx)
+    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
+    pos = (np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) + np.array([0.375, 0.45, 0.375])).astype(
+        np.float32
+    )
+    obj = MPMObject(
+        "anchor",
+        JFluidMaterial(E=400.0, rho=1.0),
+        ParticleShape(pos.astype(np.float64), np.full(len(pos), (0.5 * dx) ** 3)),
+    )
+    dom = Domain(origin=np.zeros(3), dx=dx, shape=(n_grid,) * 3)
+    sim = MPMSimulator([obj], gravity=(0, -9.8, 0), dtype=np.float32, domain=dom, duration=1.0)
+    sim.plan()
+    return sim
+
+
+def test_jfluid_fast_path_matches_the_general_kernels_and_taichi():
+    """The J-fluid fast path (p2g_jfluid / g2p_jfluid) reproduces Taichi mpm3d's checksum at
+    64^3 after 500 substeps (mean y 0.525902, mean |v| 0.97999), and the general kernels
+    to float32 rounding on a short run."""
+    fast, general = _anchor_sim(32), _anchor_sim(32)
+    assert fast.all_jfluid
+    general.all_jfluid = False
+    for _ in range(50):
+        fast.substep(4e-4)
+        general.substep(4e-4)
+    np.testing.assert_allclose(fast.x, general.x, atol=1e-6)
+    np.testing.assert_allclose(fast.v, general.v, atol=1e-4)
+    np.testing.assert_allclose(fast.Jp, general.Jp, atol=1e-5)
+    sim = _anchor_sim(64)
+    for _ in range(500):
+        sim.substep(2e-4)
+    assert float(sim.x[:, 1].astype(np.float64).mean()) == pytest.approx(0.525902, abs=2e-6)
+    speed = np.linalg.norm(sim.v.astype(np.float64), axis=1).mean()
+    assert float(speed) == pytest.approx(0.97999, abs=2e-5)
