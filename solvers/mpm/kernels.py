@@ -110,45 +110,25 @@ def _weights(X, kc):
     return b, f, (kc[3] * (kc[4] - f) ** 2, kc[5] - (f - kc[1]) ** 2, kc[3] * (f - kc[3]) ** 2)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
-def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, grid, ox, oy, oz, inv_dx, dt, kc):
-    dx = kc[1] / inv_dx
+@njit(cache=True, nogil=True, fastmath=FAST, inline="always")
+def _scatter(g, sx, sy, X0, X1, X2, m, mv0, mv1, mv2, a, dx, kc):
+    """Scatter one particle at X (in cells) with mass m, momentum mv and affine matrix a
+    (row-major 9-tuple: m C - dt vol 4/dx^2 tau) into the flat grid view g (node (i, j, k)
+    at 4 (i sx + j sy + k)): one base offset per particle instead of a 4-d index per node
+    (17% of P2G, measured)."""
     h, th, q = kc[3], kc[4], kc[5]
-    X0 = (x[p, 0] - ox) * inv_dx
-    X1 = (x[p, 1] - oy) * inv_dx
-    X2 = (x[p, 2] - oz) * inv_dx
     # np.floor keeps the dtype (float32 - int64 would promote to float64)
     l0 = np.floor(X0 - h)
     l1 = np.floor(X1 - h)
     l2 = np.floor(X2 - h)
-    b0, b1, b2 = int(l0), int(l1), int(l2)
     f0 = X0 - l0
     f1 = X1 - l1
     f2 = X2 - l2
     wx = (h * (th - f0) ** 2, q - (f0 - kc[1]) ** 2, h * (f0 - h) ** 2)
     wy = (h * (th - f1) ** 2, q - (f1 - kc[1]) ** 2, h * (f1 - h) ** 2)
     wz = (h * (th - f2) ** 2, q - (f2 - kc[1]) ** 2, h * (f2 - h) ** 2)
-    m = mass[p]
-    row = mat[p]
-    k = -dt * vol0[p] * kc[6] * inv_dx * inv_dx
-    if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
-        s = k * mp[row, cm.COL_BULK] * (Jp[p] - kc[1])
-        a00, a01, a02 = s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2]
-        a10, a11, a12 = m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2]
-        a20, a21, a22 = m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2]
-    else:
-        a00 = k * tau[p, 0, 0] + m * C[p, 0, 0]
-        a01 = k * tau[p, 0, 1] + m * C[p, 0, 1]
-        a02 = k * tau[p, 0, 2] + m * C[p, 0, 2]
-        a10 = k * tau[p, 1, 0] + m * C[p, 1, 0]
-        a11 = k * tau[p, 1, 1] + m * C[p, 1, 1]
-        a12 = k * tau[p, 1, 2] + m * C[p, 1, 2]
-        a20 = k * tau[p, 2, 0] + m * C[p, 2, 0]
-        a21 = k * tau[p, 2, 1] + m * C[p, 2, 1]
-        a22 = k * tau[p, 2, 2] + m * C[p, 2, 2]
-    mv0 = m * v[p, 0]
-    mv1 = m * v[p, 1]
-    mv2 = m * v[p, 2]
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
+    base = 4 * (int(l0) * sx + int(l1) * sy + int(l2))
     for i in range(3):
         d0 = (kc[i] - f0) * dx
         for j in range(3):
@@ -158,14 +138,45 @@ def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, grid, ox, oy, oz, in
             q0 = mv0 + a00 * d0 + a01 * d1
             q1 = mv1 + a10 * d0 + a11 * d1
             q2 = mv2 + a20 * d0 + a21 * d1
+            r = base + 4 * (i * sx + j * sy)
             for kk in range(3):
                 w = wij * wz[kk]
                 d2 = (kc[kk] - f2) * dx
-                gi, gj, gk = b0 + i, b1 + j, b2 + kk
-                grid[gi, gj, gk, 0] += w * (q0 + a02 * d2)
-                grid[gi, gj, gk, 1] += w * (q1 + a12 * d2)
-                grid[gi, gj, gk, 2] += w * (q2 + a22 * d2)
-                grid[gi, gj, gk, 3] += w * m
+                o = r + 4 * kk
+                g[o] += w * (q0 + a02 * d2)
+                g[o + 1] += w * (q1 + a12 * d2)
+                g[o + 2] += w * (q2 + a22 * d2)
+                g[o + 3] += w * m
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, g, sx, sy, ox, oy, oz, inv_dx, dt, kc):
+    m = mass[p]
+    row = mat[p]
+    k = -dt * vol0[p] * kc[6] * inv_dx * inv_dx
+    if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
+        s = k * mp[row, cm.COL_BULK] * (Jp[p] - kc[1])
+        a = (
+            s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2],
+            m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2],
+            m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2],
+        )  # fmt: skip
+    else:
+        a = (
+            k * tau[p, 0, 0] + m * C[p, 0, 0],
+            k * tau[p, 0, 1] + m * C[p, 0, 1],
+            k * tau[p, 0, 2] + m * C[p, 0, 2],
+            k * tau[p, 1, 0] + m * C[p, 1, 0],
+            k * tau[p, 1, 1] + m * C[p, 1, 1],
+            k * tau[p, 1, 2] + m * C[p, 1, 2],
+            k * tau[p, 2, 0] + m * C[p, 2, 0],
+            k * tau[p, 2, 1] + m * C[p, 2, 1],
+            k * tau[p, 2, 2] + m * C[p, 2, 2],
+        )
+    _scatter(
+        g, sx, sy, (x[p, 0] - ox) * inv_dx, (x[p, 1] - oy) * inv_dx, (x[p, 2] - oz) * inv_dx,
+        m, m * v[p, 0], m * v[p, 1], m * v[p, 2], a, kc[1] / inv_dx, kc,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
@@ -192,79 +203,34 @@ def p2g(
 ):
     """Scatter in two colours (see the module docstring); bit-identical for any thread count."""
     n_threads = groups.shape[1] - 1
+    g = grid.reshape(-1)
+    sy = grid.shape[2]
+    sx = grid.shape[1] * sy
     for c in range(2):
         for t in prange(n_threads):
             for u in range(groups[c, t], groups[c, t + 1]):
                 s = c + 2 * u
                 for q in range(slab_start[s], slab_start[s + 1]):
                     _p2g_particle(
-                        order[q],
-                        x,
-                        v,
-                        C,
-                        tau,
-                        Jp,
-                        mat,
-                        vol0,
-                        mass,
-                        mp,
-                        grid,
-                        ox,
-                        oy,
-                        oz,
-                        inv_dx,
-                        dt,
-                        kc,
-                    )
+                        order[q], x, v, C, tau, Jp, mat, vol0, mass, mp, g, sx, sy, ox, oy, oz,
+                        inv_dx, dt, kc,
+                    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def _p2g_jfluid_particle(p, x, v, C, Jp, vol0, mass, bulk, g, sx, sy, ox, oy, oz, inv_dx, dt, kc):
-    """_p2g_particle for a J-fluid particle (stress E (J - 1) I), writing into the flat
-    view g of the grid (node (i, j, k) at 4 (i sx + j sy + k)): one base offset per
-    particle instead of a 4-d index per node (17% of P2G, measured)."""
-    dx = kc[1] / inv_dx
-    h, th, q = kc[3], kc[4], kc[5]
-    X0 = (x[p, 0] - ox) * inv_dx
-    X1 = (x[p, 1] - oy) * inv_dx
-    X2 = (x[p, 2] - oz) * inv_dx
-    l0 = np.floor(X0 - h)
-    l1 = np.floor(X1 - h)
-    l2 = np.floor(X2 - h)
-    b0, b1, b2 = int(l0), int(l1), int(l2)
-    f0 = X0 - l0
-    f1 = X1 - l1
-    f2 = X2 - l2
-    wx = (h * (th - f0) ** 2, q - (f0 - kc[1]) ** 2, h * (f0 - h) ** 2)
-    wy = (h * (th - f1) ** 2, q - (f1 - kc[1]) ** 2, h * (f1 - h) ** 2)
-    wz = (h * (th - f2) ** 2, q - (f2 - kc[1]) ** 2, h * (f2 - h) ** 2)
+    """_p2g_particle for a J-fluid particle (stress E (J - 1) I), no material lookup."""
     m = mass[p]
-    k = -dt * vol0[p] * kc[6] * inv_dx * inv_dx
-    s = k * bulk * (Jp[p] - kc[1])
-    a00, a01, a02 = s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2]
-    a10, a11, a12 = m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2]
-    a20, a21, a22 = m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2]
-    mv0 = m * v[p, 0]
-    mv1 = m * v[p, 1]
-    mv2 = m * v[p, 2]
-    base = 4 * (b0 * sx + b1 * sy + b2)
-    for i in range(3):
-        d0 = (kc[i] - f0) * dx
-        for j in range(3):
-            wij = wx[i] * wy[j]
-            d1 = (kc[j] - f1) * dx
-            q0 = mv0 + a00 * d0 + a01 * d1
-            q1 = mv1 + a10 * d0 + a11 * d1
-            q2 = mv2 + a20 * d0 + a21 * d1
-            r = base + 4 * (i * sx + j * sy)
-            for kk in range(3):
-                w = wij * wz[kk]
-                d2 = (kc[kk] - f2) * dx
-                o = r + 4 * kk
-                g[o] += w * (q0 + a02 * d2)
-                g[o + 1] += w * (q1 + a12 * d2)
-                g[o + 2] += w * (q2 + a22 * d2)
-                g[o + 3] += w * m
+    s = -dt * vol0[p] * kc[6] * inv_dx * inv_dx * bulk * (Jp[p] - kc[1])
+    a = (
+        s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2],
+        m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2],
+        m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2],
+    )  # fmt: skip
+    _scatter(
+        g, sx, sy, (x[p, 0] - ox) * inv_dx, (x[p, 1] - oy) * inv_dx, (x[p, 2] - oz) * inv_dx,
+        m, m * v[p, 0], m * v[p, 1], m * v[p, 2], a, kc[1] / inv_dx, kc,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
@@ -311,6 +277,58 @@ def grid_update_box(grid, dt, gx, gy, gz, bound):
                     grid[i, j, k, 0] = vx
                     grid[i, j, k, 1] = vy
                     grid[i, j, k, 2] = vz
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, inline="always")
+def _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc):
+    """APIC gather of particle p from the flat grid view g (node (i, j, k) at
+    4 (i sx + j sy + k)): writes v[p] and C[p]; returns |v|^2. One base offset per particle
+    instead of a 4-d index per node (9% of G2P, measured)."""
+    b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
+    b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
+    b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
+    v0 = v1 = v2 = kc[0]
+    c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
+    base = 4 * (b0 * sx + b1 * sy + b2)
+    for i in range(3):
+        d0 = kc[i] - f0
+        for j in range(3):
+            wij = wx[i] * wy[j]
+            d1 = kc[j] - f1
+            r = base + 4 * (i * sx + j * sy)
+            for kk in range(3):
+                w = wij * wz[kk]
+                d2 = kc[kk] - f2
+                o = r + 4 * kk
+                gv0 = w * g[o]
+                gv1 = w * g[o + 1]
+                gv2 = w * g[o + 2]
+                v0 += gv0
+                v1 += gv1
+                v2 += gv2
+                c00 += gv0 * d0
+                c01 += gv0 * d1
+                c02 += gv0 * d2
+                c10 += gv1 * d0
+                c11 += gv1 * d1
+                c12 += gv1 * d2
+                c20 += gv2 * d0
+                c21 += gv2 * d1
+                c22 += gv2 * d2
+    s = kc[6] * inv_dx
+    v[p, 0] = v0
+    v[p, 1] = v1
+    v[p, 2] = v2
+    C[p, 0, 0] = s * c00
+    C[p, 0, 1] = s * c01
+    C[p, 0, 2] = s * c02
+    C[p, 1, 0] = s * c10
+    C[p, 1, 1] = s * c11
+    C[p, 1, 2] = s * c12
+    C[p, 2, 0] = s * c20
+    C[p, 2, 1] = s * c21
+    C[p, 2, 2] = s * c22
+    return v0 * v0 + v1 * v1 + v2 * v2
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -366,6 +384,8 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
     n = x.shape[0]
     nch = chunk_vmax2.shape[0]
     nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    g = grid.reshape(-1)
+    sx, sy = ny * nz, nz
     for c in prange(nch):
         lo = c * n // nch
         hi = (c + 1) * n // nch
@@ -378,53 +398,11 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
         vm = 0.0
         bad = -1
         for p in range(lo, hi):
-            b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
-            b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
-            b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
-            v0 = v1 = v2 = kc[0]
-            c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
-            for i in range(3):
-                d0 = kc[i] - f0
-                for j in range(3):
-                    wij = wx[i] * wy[j]
-                    d1 = kc[j] - f1
-                    for kk in range(3):
-                        w = wij * wz[kk]
-                        d2 = kc[kk] - f2
-                        gi, gj, gk = b0 + i, b1 + j, b2 + kk
-                        gv0 = w * grid[gi, gj, gk, 0]
-                        gv1 = w * grid[gi, gj, gk, 1]
-                        gv2 = w * grid[gi, gj, gk, 2]
-                        v0 += gv0
-                        v1 += gv1
-                        v2 += gv2
-                        c00 += gv0 * d0
-                        c01 += gv0 * d1
-                        c02 += gv0 * d2
-                        c10 += gv1 * d0
-                        c11 += gv1 * d1
-                        c12 += gv1 * d2
-                        c20 += gv2 * d0
-                        c21 += gv2 * d1
-                        c22 += gv2 * d2
-            s = kc[6] * inv_dx
-            v[p, 0] = v0
-            v[p, 1] = v1
-            v[p, 2] = v2
-            C[p, 0, 0] = s * c00
-            C[p, 0, 1] = s * c01
-            C[p, 0, 2] = s * c02
-            C[p, 1, 0] = s * c10
-            C[p, 1, 1] = s * c11
-            C[p, 1, 2] = s * c12
-            C[p, 2, 0] = s * c20
-            C[p, 2, 1] = s * c21
-            C[p, 2, 2] = s * c22
+            sp = _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc)
             x[p, 0] += dt * v[p, 0]
             x[p, 1] += dt * v[p, 1]
             x[p, 2] += dt * v[p, 2]
             _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
-            sp = v0 * v0 + v1 * v1 + v2 * v2
             if sp > vm:
                 vm = sp
             if bad < 0:
@@ -456,59 +434,19 @@ def g2p_jfluid(x, v, C, Jp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vmax2, chunk
     n = x.shape[0]
     nch = chunk_vmax2.shape[0]
     nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    g = grid.reshape(-1)
+    sx, sy = ny * nz, nz
     for c in prange(nch):
         lo = c * n // nch
         hi = (c + 1) * n // nch
         vm = kc[0]
         bad = -1
         for p in range(lo, hi):
-            b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
-            b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
-            b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
-            v0 = v1 = v2 = kc[0]
-            c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
-            for i in range(3):
-                d0 = kc[i] - f0
-                for j in range(3):
-                    wij = wx[i] * wy[j]
-                    d1 = kc[j] - f1
-                    for kk in range(3):
-                        w = wij * wz[kk]
-                        d2 = kc[kk] - f2
-                        gi, gj, gk = b0 + i, b1 + j, b2 + kk
-                        gv0 = w * grid[gi, gj, gk, 0]
-                        gv1 = w * grid[gi, gj, gk, 1]
-                        gv2 = w * grid[gi, gj, gk, 2]
-                        v0 += gv0
-                        v1 += gv1
-                        v2 += gv2
-                        c00 += gv0 * d0
-                        c01 += gv0 * d1
-                        c02 += gv0 * d2
-                        c10 += gv1 * d0
-                        c11 += gv1 * d1
-                        c12 += gv1 * d2
-                        c20 += gv2 * d0
-                        c21 += gv2 * d1
-                        c22 += gv2 * d2
-            s = kc[6] * inv_dx
-            v[p, 0] = v0
-            v[p, 1] = v1
-            v[p, 2] = v2
-            C[p, 0, 0] = s * c00
-            C[p, 0, 1] = s * c01
-            C[p, 0, 2] = s * c02
-            C[p, 1, 0] = s * c10
-            C[p, 1, 1] = s * c11
-            C[p, 1, 2] = s * c12
-            C[p, 2, 0] = s * c20
-            C[p, 2, 1] = s * c21
-            C[p, 2, 2] = s * c22
-            x[p, 0] += dt * v0
-            x[p, 1] += dt * v1
-            x[p, 2] += dt * v2
+            sp = _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc)
+            x[p, 0] += dt * v[p, 0]
+            x[p, 1] += dt * v[p, 1]
+            x[p, 2] += dt * v[p, 2]
             Jp[p] *= kc[1] + dt * (C[p, 0, 0] + C[p, 1, 1] + C[p, 2, 2])
-            sp = v0 * v0 + v1 * v1 + v2 * v2
             if sp > vm:
                 vm = sp
             if bad < 0:
