@@ -42,10 +42,13 @@ def constants(dtype) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def bin_particles(
-    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups
+    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups, box
 ):
     """Stable counting sort of particles into slabs; groups[c, t] splits colour c's slab
     list (slabs c, c + 2, ...) into n_threads runs of about equal particle count.
+    box (6,): the node range [box[a], box[3 + a]) per axis that P2G will touch (the
+    particles' stencils, padded by one node against float32/float64 rounding), so the
+    grid clear and update can skip the empty rest.
 
     Returns the first particle whose stencil is not inside the grid (or is not finite),
     -1 if none: P2G must not run then (it would write out of bounds).
@@ -53,12 +56,22 @@ def bin_particles(
     n = x.shape[0]
     counts = np.zeros(n_slabs, dtype=np.int64)
     bad = -1
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for a in range(3):
+        lo[a] = shape3[a]
+        hi[a] = -1
     for p in range(n):
-        if bad < 0:
-            for a in range(3):
-                y = (x[p, a] - origin3[a]) * inv_dx - 0.5
-                if not (y >= 0.0 and y < shape3[a] - 2):
-                    bad = p
+        for a in range(3):
+            y = (x[p, a] - origin3[a]) * inv_dx - 0.5
+            if y >= 0.0 and y < shape3[a] - 2:
+                bi = int(y)
+                if bi < lo[a]:
+                    lo[a] = bi
+                if bi > hi[a]:
+                    hi[a] = bi
+            elif bad < 0:
+                bad = p
         yb = (x[p, axis] - origin3[axis]) * inv_dx - 0.5
         b = int(math.floor(yb)) if math.isfinite(yb) else 0
         s = b // SLAB_W
@@ -68,6 +81,9 @@ def bin_particles(
             s = n_slabs - 1
         slab_of[p] = s
         counts[s] += 1
+    for a in range(3):
+        box[a] = max(lo[a] - 1, 0)
+        box[3 + a] = min(hi[a] + 4, shape3[a])
     slab_start[0] = 0
     for s in range(n_slabs):
         slab_start[s + 1] = slab_start[s] + counts[s]
@@ -96,9 +112,11 @@ def bin_particles(
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
-def clear_grid(grid):
-    for i in prange(grid.shape[0]):
-        grid[i] = 0.0
+def clear_grid(grid, box):
+    """Zero the nodes in box (see bin_particles); the rest of the grid is already zero."""
+    for i in prange(box[0], box[3]):
+        for j in range(box[1], box[4]):
+            grid[i, j, box[2] : box[5]] = 0.0
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -129,11 +147,17 @@ def _scatter(g, sx, sy, X0, X1, X2, m, mv0, mv1, mv2, a, dx, kc):
     wz = (h * (th - f2) ** 2, q - (f2 - kc[1]) ** 2, h * (f2 - h) ** 2)
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
     base = 4 * (int(l0) * sx + int(l1) * sy + int(l2))
+    # offsets read before the loop: the grid stores could alias kc, so reading kc inside
+    # would reload it after every store
+    k0, k1, k2 = kc[0], kc[1], kc[2]
+    dxs = ((k0 - f0) * dx, (k1 - f0) * dx, (k2 - f0) * dx)
+    dys = ((k0 - f1) * dx, (k1 - f1) * dx, (k2 - f1) * dx)
+    dzs = ((k0 - f2) * dx, (k1 - f2) * dx, (k2 - f2) * dx)
     for i in range(3):
-        d0 = (kc[i] - f0) * dx
+        d0 = dxs[i]
         for j in range(3):
             wij = wx[i] * wy[j]
-            d1 = (kc[j] - f1) * dx
+            d1 = dys[j]
             # the part of affine @ dpos that does not depend on the k offset
             q0 = mv0 + a00 * d0 + a01 * d1
             q1 = mv1 + a10 * d0 + a11 * d1
@@ -141,7 +165,7 @@ def _scatter(g, sx, sy, X0, X1, X2, m, mv0, mv1, mv2, a, dx, kc):
             r = base + 4 * (i * sx + j * sy)
             for kk in range(3):
                 w = wij * wz[kk]
-                d2 = (kc[kk] - f2) * dx
+                d2 = dzs[kk]
                 o = r + 4 * kk
                 g[o] += w * (q0 + a02 * d2)
                 g[o + 1] += w * (q1 + a12 * d2)
@@ -255,14 +279,15 @@ def p2g_jfluid(
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
-def grid_update_box(grid, dt, gx, gy, gz, bound):
+def grid_update_box(grid, dt, gx, gy, gz, bound, box):
     """Momentum -> velocity, gravity, and the domain's own boundary layer: on the `bound`
     outermost node layers an outward normal velocity component is removed (Taichi mpm3d's
-    `bound` condition; it keeps particles inside the grid)."""
+    `bound` condition; it keeps particles inside the grid). Only the nodes in box (the
+    ones P2G touched, see bin_particles) can have mass."""
     nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
-    for i in prange(nx):
-        for j in range(ny):
-            for k in range(nz):
+    for i in prange(box[0], box[3]):
+        for j in range(box[1], box[4]):
+            for k in range(box[2], box[5]):
                 m = grid[i, j, k, 3]
                 if m > 0.0:
                     vx = grid[i, j, k, 0] / m + dt * gx

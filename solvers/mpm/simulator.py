@@ -388,6 +388,8 @@ class MPMSimulator:
         self.kc = K.constants(dt)
         self.domain = domain
         self.grid = np.zeros((*domain.shape, 4), dt)
+        self.box = np.zeros(6, np.int64)  # nodes the coming P2G touches (bin_particles)
+        self.dirty = np.zeros(6, np.int64)  # nodes the last P2G touched (empty: all zero)
         # slab colouring along the longest particle extent
         ext = self.x.max(axis=0) - self.x.min(axis=0)
         self.axis = int(np.argmax(ext))
@@ -439,11 +441,13 @@ class MPMSimulator:
             )
         bad = K.bin_particles(
             self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
-            self.slab_of, self.slab_start, self.order, self.groups,
+            self.slab_of, self.slab_start, self.order, self.groups, self.box,
         )  # fmt: skip
         if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
             self._raise_bad(int(bad))
-        K.clear_grid(self.grid)
+        # only the nodes the previous P2G touched are non-zero
+        K.clear_grid(self.grid, self.dirty)
+        self.dirty[:] = self.box
         if self.all_jfluid:
             K.p2g_jfluid(
                 self.x, self.v, self.C, self.Jp, self.vol0, self.mass, self.jfluid_bulk,
@@ -458,7 +462,7 @@ class MPMSimulator:
             )  # fmt: skip
         g = self.gravity
         if self.carr is None:
-            K.grid_update_box(self.grid, dt, g[0], g[1], g[2], self.preset.bound)
+            K.grid_update_box(self.grid, dt, g[0], g[1], g[2], self.preset.bound, self.box)
             imp = np.zeros((0, 6))
         else:
             a = self.carr
