@@ -494,6 +494,36 @@ def g2p_jfluid(x, v, C, Jp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vmax2, chunk
         chunk_bad[c] = bad
 
 
+@njit(cache=True, nogil=True)
+def substep_jfluid_box(
+    x, v, C, Jp, vol0, mass, bulk, grid, o, inv_dx, dt, kc, dt64, g3, bound, axis, origin3,
+    inv_dx64, shape3, n_slabs, slab_of, slab_start, order, groups, box, dirty, chunk_vmax2,
+    chunk_bad,
+):  # fmt: skip
+    """One whole substep of the J-fluid fast path in the box (no colliders): bin, clear,
+    p2g_jfluid, grid_update_box, g2p_jfluid, the same kernels in the same order as the
+    driver would call them, in one dispatch (the five Python-side calls with ~20 arguments
+    each cost ~9% of a 32k-particle substep, measured). o: origin, and inv_dx, dt in the
+    state's dtype. Returns bin_particles' answer: >= 0 means nothing ran (a particle is
+    outside the grid); G2P's checks are in chunk_bad as usual."""
+    n_threads = groups.shape[1] - 1
+    bad = bin_particles(
+        x, axis, origin3, inv_dx64, shape3, n_slabs, n_threads, slab_of, slab_start, order,
+        groups, box,
+    )  # fmt: skip
+    if bad >= 0:
+        return bad
+    clear_grid(grid, dirty)
+    dirty[:] = box
+    p2g_jfluid(
+        x, v, C, Jp, vol0, mass, bulk, grid, o[0], o[1], o[2], inv_dx, dt, kc, slab_start, order,
+        groups,
+    )  # fmt: skip
+    grid_update_box(grid, dt64, g3[0], g3[1], g3[2], bound, box)
+    g2p_jfluid(x, v, C, Jp, grid, o[0], o[1], o[2], inv_dx, dt, kc, chunk_vmax2, chunk_bad)
+    return -1
+
+
 @njit(cache=True, nogil=True, fastmath=FAST)
 def stress_from_state(F, tau, Jp, mat, mp):
     """Kirchhoff stress of every particle from its current F_E (used once at start)."""

@@ -390,6 +390,7 @@ class MPMSimulator:
         self.grid = np.zeros((*domain.shape, 4), dt)
         self.box = np.zeros(6, np.int64)  # nodes the coming P2G touches (bin_particles)
         self.dirty = np.zeros(6, np.int64)  # nodes the last P2G touched (empty: all zero)
+        self._o_t = None  # origin in the state's dtype (fast path)
         # slab colouring along the longest particle extent
         ext = self.x.max(axis=0) - self.x.min(axis=0)
         self.axis = int(np.argmax(ext))
@@ -431,14 +432,45 @@ class MPMSimulator:
         return self._substep(dt)
 
     def _substep(self, dt: float) -> np.ndarray:
-        d = self.domain
-        t = self.dtype.type
-        o = d.origin
-        inv_dx = 1.0 / d.dx
         if self.pose_track is not None and self.moving:
             self.colliders.set_poses(
                 self.moving, self.pose_track.sample(self.time + dt)[: len(self.moving)]
             )
+        if self.all_jfluid and self.carr is None:
+            imp = self._substep_jfluid_box(dt)
+        else:
+            imp = self._substep_general(dt)
+        self.time += dt
+        self._substep_in_frame += 1
+        bad = self.chunk_bad[self.chunk_bad >= 0]
+        if len(bad):
+            self._raise_bad(int(bad.min()))
+        self.last_impulses = imp
+        return imp
+
+    def _substep_jfluid_box(self, dt: float) -> np.ndarray:
+        """The same kernels as _substep_general, in one dispatch (K.substep_jfluid_box)."""
+        d = self.domain
+        t = self.dtype.type
+        inv_dx = 1.0 / d.dx
+        if self._o_t is None:
+            self._o_t = d.origin.astype(self.dtype)
+        bad = K.substep_jfluid_box(
+            self.x, self.v, self.C, self.Jp, self.vol0, self.mass, self.jfluid_bulk, self.grid,
+            self._o_t, t(inv_dx), t(dt), self.kc, float(dt), self.gravity, self.preset.bound,
+            self.axis, d.origin, inv_dx, self.shape3, self.n_slabs, self.slab_of,
+            self.slab_start, self.order, self.groups, self.box, self.dirty, self.chunk_vmax2,
+            self.chunk_bad,
+        )  # fmt: skip
+        if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
+            self._raise_bad(int(bad))
+        return np.zeros((0, 6))
+
+    def _substep_general(self, dt: float) -> np.ndarray:
+        d = self.domain
+        t = self.dtype.type
+        o = d.origin
+        inv_dx = 1.0 / d.dx
         bad = K.bin_particles(
             self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
             self.slab_of, self.slab_start, self.order, self.groups, self.box,
@@ -483,12 +515,6 @@ class MPMSimulator:
                 t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc, self.chunk_vmax2,
                 self.chunk_bad,
             )  # fmt: skip
-        self.time += dt
-        self._substep_in_frame += 1
-        bad = self.chunk_bad[self.chunk_bad >= 0]
-        if len(bad):
-            self._raise_bad(int(bad.min()))
-        self.last_impulses = imp
         return imp
 
     def _raise_bad(self, pidx: int) -> None:
