@@ -12,6 +12,14 @@ cp4d runs solvers.mpm.MPMSimulator.substep (the production path, not a copy of i
 Taichi runs as a subprocess (its own process, same machine, same moment).
 
 Run:  python benchmarks/mpm_speed.py [--steps 500] [--reps 3] [--skip-taichi] [--threads N]
+                                      [--omp-wait-policy passive]
+
+OpenMP wait policy: Numba's OpenMP threads spin at every barrier (GNU default). On a shared,
+oversubscribed machine a spinning thread holds its core while its partner waits for one, and
+2 threads ran 7x slower than 1 (0.87 vs 6.4 M/s at load 3, measured); with
+OMP_WAIT_POLICY=passive they ran at 6.5 M/s under the same load (and 6.5 vs 10.9 M/s spinning
+on a quiet machine). The policy is process-global and must be set before Numba starts its
+thread pool, so this script sets it (default passive; --omp-wait-policy "" leaves it alone).
 """
 
 from __future__ import annotations
@@ -143,7 +151,14 @@ def main() -> None:
     ap.add_argument(
         "--bandwidth-gbs", type=float, default=32.6, help="copy bandwidth (RESULTS.md, 2 threads)"
     )
+    ap.add_argument(
+        "--omp-wait-policy",
+        default="passive",
+        help="OMP_WAIT_POLICY for Numba's OpenMP threads ('' = leave the environment alone)",
+    )
     args = ap.parse_args()
+    if args.omp_wait_policy:
+        os.environ.setdefault("OMP_WAIT_POLICY", args.omp_wait_policy)
     if args.threads:
         import numba
 
@@ -187,7 +202,8 @@ def main() -> None:
             f"{r['median_particle_substeps_per_s'] / base['median_particle_substeps_per_s']:.2f}x | "
             f"{r['checksum_mean_y']:.6f} | {r['checksum_mean_speed']:.6f} | {note} |"
         )
-    print(f"\nload average at the end: {os.getloadavg()}")
+    print(f"\nOMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}")
+    print(f"load average at the end: {os.getloadavg()}")
 
 
 if __name__ == "__main__":
