@@ -111,12 +111,17 @@ def bin_particles(
     return bad
 
 
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _clear_slice(grid, i, box):
+    for j in range(box[1], box[4]):
+        grid[i, j, box[2] : box[5]] = 0.0
+
+
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
 def clear_grid(grid, box):
     """Zero the nodes in box (see bin_particles); the rest of the grid is already zero."""
     for i in prange(box[0], box[3]):
-        for j in range(box[1], box[4]):
-            grid[i, j, box[2] : box[5]] = 0.0
+        _clear_slice(grid, i, box)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -278,30 +283,35 @@ def p2g_jfluid(
                     )  # fmt: skip
 
 
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _update_slice(grid, i, dt, gx, gy, gz, bound, box):
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    for j in range(box[1], box[4]):
+        for k in range(box[2], box[5]):
+            m = grid[i, j, k, 3]
+            if m > 0.0:
+                vx = grid[i, j, k, 0] / m + dt * gx
+                vy = grid[i, j, k, 1] / m + dt * gy
+                vz = grid[i, j, k, 2] / m + dt * gz
+                if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
+                    vx = 0.0
+                if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
+                    vy = 0.0
+                if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
+                    vz = 0.0
+                grid[i, j, k, 0] = vx
+                grid[i, j, k, 1] = vy
+                grid[i, j, k, 2] = vz
+
+
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
 def grid_update_box(grid, dt, gx, gy, gz, bound, box):
     """Momentum -> velocity, gravity, and the domain's own boundary layer: on the `bound`
     outermost node layers an outward normal velocity component is removed (Taichi mpm3d's
     `bound` condition; it keeps particles inside the grid). Only the nodes in box (the
     ones P2G touched, see bin_particles) can have mass."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
     for i in prange(box[0], box[3]):
-        for j in range(box[1], box[4]):
-            for k in range(box[2], box[5]):
-                m = grid[i, j, k, 3]
-                if m > 0.0:
-                    vx = grid[i, j, k, 0] / m + dt * gx
-                    vy = grid[i, j, k, 1] / m + dt * gy
-                    vz = grid[i, j, k, 2] / m + dt * gz
-                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
-                        vx = 0.0
-                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
-                        vy = 0.0
-                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
-                        vz = 0.0
-                    grid[i, j, k, 0] = vx
-                    grid[i, j, k, 1] = vy
-                    grid[i, j, k, 2] = vz
+        _update_slice(grid, i, dt, gx, gy, gz, bound, box)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST, inline="always")
@@ -501,8 +511,8 @@ def substep_jfluid_box(
     chunk_bad,
 ):  # fmt: skip
     """One whole substep of the J-fluid fast path in the box (no colliders): bin, clear,
-    p2g_jfluid, grid_update_box, g2p_jfluid, the same kernels in the same order as the
-    driver would call them, in one dispatch (the five Python-side calls with ~20 arguments
+    p2g_jfluid, grid update, g2p_jfluid, the same kernels in the same order as the
+    driver would call them (clear and update serially), in one dispatch (the five Python-side calls with ~20 arguments
     each cost ~9% of a 32k-particle substep, measured). o: origin, and inv_dx, dt in the
     state's dtype. Returns bin_particles' answer: >= 0 means nothing ran (a particle is
     outside the grid); G2P's checks are in chunk_bad as usual."""
@@ -513,13 +523,17 @@ def substep_jfluid_box(
     )  # fmt: skip
     if bad >= 0:
         return bad
-    clear_grid(grid, dirty)
+    # clear and grid update serially: on the box they are ~2% of the substep, and each
+    # parallel region is a barrier that a loaded machine can stall
+    for i in range(dirty[0], dirty[3]):
+        _clear_slice(grid, i, dirty)
     dirty[:] = box
     p2g_jfluid(
         x, v, C, Jp, vol0, mass, bulk, grid, o[0], o[1], o[2], inv_dx, dt, kc, slab_start, order,
         groups,
     )  # fmt: skip
-    grid_update_box(grid, dt64, g3[0], g3[1], g3[2], bound, box)
+    for i in range(box[0], box[3]):
+        _update_slice(grid, i, dt64, g3[0], g3[1], g3[2], bound, box)
     g2p_jfluid(x, v, C, Jp, grid, o[0], o[1], o[2], inv_dx, dt, kc, chunk_vmax2, chunk_bad)
     return -1
 
