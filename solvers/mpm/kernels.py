@@ -283,6 +283,21 @@ def p2g_jfluid(
                     )  # fmt: skip
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound):
+    """Store a node's velocity, without its outward normal part on the domain's `bound`
+    outermost node layers (Taichi mpm3d's `bound` condition; it keeps particles inside)."""
+    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
+        vx = 0.0
+    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
+        vy = 0.0
+    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
+        vz = 0.0
+    grid[i, j, k, 0] = vx
+    grid[i, j, k, 1] = vy
+    grid[i, j, k, 2] = vz
+
+
 @njit(cache=True, nogil=True, fastmath=FAST)
 def _update_slice(grid, i, dt, gx, gy, gz, bound, box):
     nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
@@ -293,15 +308,7 @@ def _update_slice(grid, i, dt, gx, gy, gz, bound, box):
                 vx = grid[i, j, k, 0] / m + dt * gx
                 vy = grid[i, j, k, 1] / m + dt * gy
                 vz = grid[i, j, k, 2] / m + dt * gz
-                if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
-                    vx = 0.0
-                if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
-                    vy = 0.0
-                if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
-                    vz = 0.0
-                grid[i, j, k, 0] = vx
-                grid[i, j, k, 1] = vy
-                grid[i, j, k, 2] = vz
+                _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound)
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
@@ -682,15 +689,7 @@ def grid_update_colliders(
                         imp[i, idx, 4] += rz * jx - rx * jz
                         imp[i, idx, 5] += rx * jy - ry * jx
                         vx, vy, vz = ux, uy, uz
-                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
-                        vx = 0.0
-                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
-                        vy = 0.0
-                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
-                        vz = 0.0
-                    grid[i, j, k, 0] = vx
-                    grid[i, j, k, 1] = vy
-                    grid[i, j, k, 2] = vz
+                    _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound)
 
 
 @njit(cache=True, nogil=True)
