@@ -42,10 +42,13 @@ def constants(dtype) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def bin_particles(
-    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups
+    x, axis, origin3, inv_dx, shape3, n_slabs, n_threads, slab_of, slab_start, order, groups, box
 ):
     """Stable counting sort of particles into slabs; groups[c, t] splits colour c's slab
     list (slabs c, c + 2, ...) into n_threads runs of about equal particle count.
+    box (6,): the node range [box[a], box[3 + a]) per axis that P2G will touch (the
+    particles' stencils, padded by one node against float32/float64 rounding), so the
+    grid clear and update can skip the empty rest.
 
     Returns the first particle whose stencil is not inside the grid (or is not finite),
     -1 if none: P2G must not run then (it would write out of bounds).
@@ -53,12 +56,22 @@ def bin_particles(
     n = x.shape[0]
     counts = np.zeros(n_slabs, dtype=np.int64)
     bad = -1
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    for a in range(3):
+        lo[a] = shape3[a]
+        hi[a] = -1
     for p in range(n):
-        if bad < 0:
-            for a in range(3):
-                y = (x[p, a] - origin3[a]) * inv_dx - 0.5
-                if not (y >= 0.0 and y < shape3[a] - 2):
-                    bad = p
+        for a in range(3):
+            y = (x[p, a] - origin3[a]) * inv_dx - 0.5
+            if y >= 0.0 and y < shape3[a] - 2:
+                bi = int(y)
+                if bi < lo[a]:
+                    lo[a] = bi
+                if bi > hi[a]:
+                    hi[a] = bi
+            elif bad < 0:
+                bad = p
         yb = (x[p, axis] - origin3[axis]) * inv_dx - 0.5
         b = int(math.floor(yb)) if math.isfinite(yb) else 0
         s = b // SLAB_W
@@ -68,6 +81,9 @@ def bin_particles(
             s = n_slabs - 1
         slab_of[p] = s
         counts[s] += 1
+    for a in range(3):
+        box[a] = max(lo[a] - 1, 0)
+        box[3 + a] = min(hi[a] + 4, shape3[a])
     slab_start[0] = 0
     for s in range(n_slabs):
         slab_start[s + 1] = slab_start[s] + counts[s]
@@ -95,10 +111,17 @@ def bin_particles(
     return bad
 
 
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _clear_slice(grid, i, box):
+    for j in range(box[1], box[4]):
+        grid[i, j, box[2] : box[5]] = 0.0
+
+
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
-def clear_grid(grid):
-    for i in prange(grid.shape[0]):
-        grid[i] = 0.0
+def clear_grid(grid, box):
+    """Zero the nodes in box (see bin_particles); the rest of the grid is already zero."""
+    for i in prange(box[0], box[3]):
+        _clear_slice(grid, i, box)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -110,62 +133,79 @@ def _weights(X, kc):
     return b, f, (kc[3] * (kc[4] - f) ** 2, kc[5] - (f - kc[1]) ** 2, kc[3] * (f - kc[3]) ** 2)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
-def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, grid, ox, oy, oz, inv_dx, dt, kc):
-    dx = kc[1] / inv_dx
+@njit(cache=True, nogil=True, fastmath=FAST, inline="always")
+def _scatter(g, sx, sy, X0, X1, X2, m, mv0, mv1, mv2, a, dx, kc):
+    """Scatter one particle at X (in cells) with mass m, momentum mv and affine matrix a
+    (row-major 9-tuple: m C - dt vol 4/dx^2 tau) into the flat grid view g (node (i, j, k)
+    at 4 (i sx + j sy + k)): one base offset per particle instead of a 4-d index per node
+    (17% of P2G, measured)."""
     h, th, q = kc[3], kc[4], kc[5]
-    X0 = (x[p, 0] - ox) * inv_dx
-    X1 = (x[p, 1] - oy) * inv_dx
-    X2 = (x[p, 2] - oz) * inv_dx
     # np.floor keeps the dtype (float32 - int64 would promote to float64)
     l0 = np.floor(X0 - h)
     l1 = np.floor(X1 - h)
     l2 = np.floor(X2 - h)
-    b0, b1, b2 = int(l0), int(l1), int(l2)
     f0 = X0 - l0
     f1 = X1 - l1
     f2 = X2 - l2
     wx = (h * (th - f0) ** 2, q - (f0 - kc[1]) ** 2, h * (f0 - h) ** 2)
     wy = (h * (th - f1) ** 2, q - (f1 - kc[1]) ** 2, h * (f1 - h) ** 2)
     wz = (h * (th - f2) ** 2, q - (f2 - kc[1]) ** 2, h * (f2 - h) ** 2)
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = a
+    base = 4 * (int(l0) * sx + int(l1) * sy + int(l2))
+    # offsets read before the loop: the grid stores could alias kc, so reading kc inside
+    # would reload it after every store
+    k0, k1, k2 = kc[0], kc[1], kc[2]
+    dxs = ((k0 - f0) * dx, (k1 - f0) * dx, (k2 - f0) * dx)
+    dys = ((k0 - f1) * dx, (k1 - f1) * dx, (k2 - f1) * dx)
+    dzs = ((k0 - f2) * dx, (k1 - f2) * dx, (k2 - f2) * dx)
+    for i in range(3):
+        d0 = dxs[i]
+        for j in range(3):
+            wij = wx[i] * wy[j]
+            d1 = dys[j]
+            # the part of affine @ dpos that does not depend on the k offset
+            q0 = mv0 + a00 * d0 + a01 * d1
+            q1 = mv1 + a10 * d0 + a11 * d1
+            q2 = mv2 + a20 * d0 + a21 * d1
+            r = base + 4 * (i * sx + j * sy)
+            for kk in range(3):
+                w = wij * wz[kk]
+                d2 = dzs[kk]
+                o = r + 4 * kk
+                g[o] += w * (q0 + a02 * d2)
+                g[o + 1] += w * (q1 + a12 * d2)
+                g[o + 2] += w * (q2 + a22 * d2)
+                g[o + 3] += w * m
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _p2g_particle(p, x, v, C, tau, Jp, mat, vol0, mass, mp, g, sx, sy, ox, oy, oz, inv_dx, dt, kc):
     m = mass[p]
     row = mat[p]
     k = -dt * vol0[p] * kc[6] * inv_dx * inv_dx
     if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
         s = k * mp[row, cm.COL_BULK] * (Jp[p] - kc[1])
-        a00, a01, a02 = s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2]
-        a10, a11, a12 = m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2]
-        a20, a21, a22 = m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2]
+        a = (
+            s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2],
+            m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2],
+            m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2],
+        )  # fmt: skip
     else:
-        a00 = k * tau[p, 0, 0] + m * C[p, 0, 0]
-        a01 = k * tau[p, 0, 1] + m * C[p, 0, 1]
-        a02 = k * tau[p, 0, 2] + m * C[p, 0, 2]
-        a10 = k * tau[p, 1, 0] + m * C[p, 1, 0]
-        a11 = k * tau[p, 1, 1] + m * C[p, 1, 1]
-        a12 = k * tau[p, 1, 2] + m * C[p, 1, 2]
-        a20 = k * tau[p, 2, 0] + m * C[p, 2, 0]
-        a21 = k * tau[p, 2, 1] + m * C[p, 2, 1]
-        a22 = k * tau[p, 2, 2] + m * C[p, 2, 2]
-    mv0 = m * v[p, 0]
-    mv1 = m * v[p, 1]
-    mv2 = m * v[p, 2]
-    for i in range(3):
-        d0 = (kc[i] - f0) * dx
-        for j in range(3):
-            wij = wx[i] * wy[j]
-            d1 = (kc[j] - f1) * dx
-            # the part of affine @ dpos that does not depend on the k offset
-            q0 = mv0 + a00 * d0 + a01 * d1
-            q1 = mv1 + a10 * d0 + a11 * d1
-            q2 = mv2 + a20 * d0 + a21 * d1
-            for kk in range(3):
-                w = wij * wz[kk]
-                d2 = (kc[kk] - f2) * dx
-                gi, gj, gk = b0 + i, b1 + j, b2 + kk
-                grid[gi, gj, gk, 0] += w * (q0 + a02 * d2)
-                grid[gi, gj, gk, 1] += w * (q1 + a12 * d2)
-                grid[gi, gj, gk, 2] += w * (q2 + a22 * d2)
-                grid[gi, gj, gk, 3] += w * m
+        a = (
+            k * tau[p, 0, 0] + m * C[p, 0, 0],
+            k * tau[p, 0, 1] + m * C[p, 0, 1],
+            k * tau[p, 0, 2] + m * C[p, 0, 2],
+            k * tau[p, 1, 0] + m * C[p, 1, 0],
+            k * tau[p, 1, 1] + m * C[p, 1, 1],
+            k * tau[p, 1, 2] + m * C[p, 1, 2],
+            k * tau[p, 2, 0] + m * C[p, 2, 0],
+            k * tau[p, 2, 1] + m * C[p, 2, 1],
+            k * tau[p, 2, 2] + m * C[p, 2, 2],
+        )
+    _scatter(
+        g, sx, sy, (x[p, 0] - ox) * inv_dx, (x[p, 1] - oy) * inv_dx, (x[p, 2] - oz) * inv_dx,
+        m, m * v[p, 0], m * v[p, 1], m * v[p, 2], a, kc[1] / inv_dx, kc,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
@@ -192,55 +232,145 @@ def p2g(
 ):
     """Scatter in two colours (see the module docstring); bit-identical for any thread count."""
     n_threads = groups.shape[1] - 1
+    g = grid.reshape(-1)
+    sy = grid.shape[2]
+    sx = grid.shape[1] * sy
     for c in range(2):
         for t in prange(n_threads):
             for u in range(groups[c, t], groups[c, t + 1]):
                 s = c + 2 * u
                 for q in range(slab_start[s], slab_start[s + 1]):
                     _p2g_particle(
-                        order[q],
-                        x,
-                        v,
-                        C,
-                        tau,
-                        Jp,
-                        mat,
-                        vol0,
-                        mass,
-                        mp,
-                        grid,
-                        ox,
-                        oy,
-                        oz,
-                        inv_dx,
-                        dt,
-                        kc,
-                    )
+                        order[q], x, v, C, tau, Jp, mat, vol0, mass, mp, g, sx, sy, ox, oy, oz,
+                        inv_dx, dt, kc,
+                    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _p2g_jfluid_particle(p, x, v, C, Jp, vol0, mass, bulk, g, sx, sy, ox, oy, oz, inv_dx, dt, kc):
+    """_p2g_particle for a J-fluid particle (stress E (J - 1) I), no material lookup."""
+    m = mass[p]
+    s = -dt * vol0[p] * kc[6] * inv_dx * inv_dx * bulk * (Jp[p] - kc[1])
+    a = (
+        s + m * C[p, 0, 0], m * C[p, 0, 1], m * C[p, 0, 2],
+        m * C[p, 1, 0], s + m * C[p, 1, 1], m * C[p, 1, 2],
+        m * C[p, 2, 0], m * C[p, 2, 1], s + m * C[p, 2, 2],
+    )  # fmt: skip
+    _scatter(
+        g, sx, sy, (x[p, 0] - ox) * inv_dx, (x[p, 1] - oy) * inv_dx, (x[p, 2] - oz) * inv_dx,
+        m, m * v[p, 0], m * v[p, 1], m * v[p, 2], a, kc[1] / inv_dx, kc,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
-def grid_update_box(grid, dt, gx, gy, gz, bound):
+def p2g_jfluid(
+    x, v, C, Jp, vol0, mass, bulk, grid, ox, oy, oz, inv_dx, dt, kc, slab_start, order, groups
+):
+    """p2g for a state whose particles are all J-fluid with bulk modulus `bulk`: the same
+    two-colour slab schedule (bit-identical for any thread count)."""
+    n_threads = groups.shape[1] - 1
+    g = grid.reshape(-1)
+    sy = grid.shape[2]
+    sx = grid.shape[1] * sy
+    for c in range(2):
+        for t in prange(n_threads):
+            for u in range(groups[c, t], groups[c, t + 1]):
+                s = c + 2 * u
+                for q in range(slab_start[s], slab_start[s + 1]):
+                    _p2g_jfluid_particle(
+                        order[q], x, v, C, Jp, vol0, mass, bulk, g, sx, sy, ox, oy, oz,
+                        inv_dx, dt, kc,
+                    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound):
+    """Store a node's velocity, without its outward normal part on the domain's `bound`
+    outermost node layers (Taichi mpm3d's `bound` condition; it keeps particles inside)."""
+    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
+        vx = 0.0
+    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
+        vy = 0.0
+    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
+        vz = 0.0
+    grid[i, j, k, 0] = vx
+    grid[i, j, k, 1] = vy
+    grid[i, j, k, 2] = vz
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def _update_slice(grid, i, dt, gx, gy, gz, bound, box):
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    for j in range(box[1], box[4]):
+        for k in range(box[2], box[5]):
+            m = grid[i, j, k, 3]
+            if m > 0.0:
+                vx = grid[i, j, k, 0] / m + dt * gx
+                vy = grid[i, j, k, 1] / m + dt * gy
+                vz = grid[i, j, k, 2] / m + dt * gz
+                _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound)
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def grid_update_box(grid, dt, gx, gy, gz, bound, box):
     """Momentum -> velocity, gravity, and the domain's own boundary layer: on the `bound`
     outermost node layers an outward normal velocity component is removed (Taichi mpm3d's
-    `bound` condition; it keeps particles inside the grid)."""
-    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
-    for i in prange(nx):
-        for j in range(ny):
-            for k in range(nz):
-                m = grid[i, j, k, 3]
-                if m > 0.0:
-                    vx = grid[i, j, k, 0] / m + dt * gx
-                    vy = grid[i, j, k, 1] / m + dt * gy
-                    vz = grid[i, j, k, 2] / m + dt * gz
-                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
-                        vx = 0.0
-                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
-                        vy = 0.0
-                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
-                        vz = 0.0
-                    grid[i, j, k, 0] = vx
-                    grid[i, j, k, 1] = vy
-                    grid[i, j, k, 2] = vz
+    `bound` condition; it keeps particles inside the grid). Only the nodes in box (the
+    ones P2G touched, see bin_particles) can have mass."""
+    for i in prange(box[0], box[3]):
+        _update_slice(grid, i, dt, gx, gy, gz, bound, box)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST, inline="always")
+def _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc):
+    """APIC gather of particle p from the flat grid view g (node (i, j, k) at
+    4 (i sx + j sy + k)): writes v[p] and C[p]; returns |v|^2. One base offset per particle
+    instead of a 4-d index per node (9% of G2P, measured)."""
+    b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
+    b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
+    b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
+    v0 = v1 = v2 = kc[0]
+    c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
+    base = 4 * (b0 * sx + b1 * sy + b2)
+    for i in range(3):
+        d0 = kc[i] - f0
+        for j in range(3):
+            wij = wx[i] * wy[j]
+            d1 = kc[j] - f1
+            r = base + 4 * (i * sx + j * sy)
+            for kk in range(3):
+                w = wij * wz[kk]
+                d2 = kc[kk] - f2
+                o = r + 4 * kk
+                gv0 = w * g[o]
+                gv1 = w * g[o + 1]
+                gv2 = w * g[o + 2]
+                v0 += gv0
+                v1 += gv1
+                v2 += gv2
+                c00 += gv0 * d0
+                c01 += gv0 * d1
+                c02 += gv0 * d2
+                c10 += gv1 * d0
+                c11 += gv1 * d1
+                c12 += gv1 * d2
+                c20 += gv2 * d0
+                c21 += gv2 * d1
+                c22 += gv2 * d2
+    s = kc[6] * inv_dx
+    v[p, 0] = v0
+    v[p, 1] = v1
+    v[p, 2] = v2
+    C[p, 0, 0] = s * c00
+    C[p, 0, 1] = s * c01
+    C[p, 0, 2] = s * c02
+    C[p, 1, 0] = s * c10
+    C[p, 1, 1] = s * c11
+    C[p, 1, 2] = s * c12
+    C[p, 2, 0] = s * c20
+    C[p, 2, 1] = s * c21
+    C[p, 2, 2] = s * c22
+    return v0 * v0 + v1 * v1 + v2 * v2
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -296,6 +426,8 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
     n = x.shape[0]
     nch = chunk_vmax2.shape[0]
     nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    g = grid.reshape(-1)
+    sx, sy = ny * nz, nz
     for c in prange(nch):
         lo = c * n // nch
         hi = (c + 1) * n // nch
@@ -308,53 +440,11 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
         vm = 0.0
         bad = -1
         for p in range(lo, hi):
-            b0, f0, wx = _weights((x[p, 0] - ox) * inv_dx, kc)
-            b1, f1, wy = _weights((x[p, 1] - oy) * inv_dx, kc)
-            b2, f2, wz = _weights((x[p, 2] - oz) * inv_dx, kc)
-            v0 = v1 = v2 = kc[0]
-            c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = kc[0]
-            for i in range(3):
-                d0 = kc[i] - f0
-                for j in range(3):
-                    wij = wx[i] * wy[j]
-                    d1 = kc[j] - f1
-                    for kk in range(3):
-                        w = wij * wz[kk]
-                        d2 = kc[kk] - f2
-                        gi, gj, gk = b0 + i, b1 + j, b2 + kk
-                        gv0 = w * grid[gi, gj, gk, 0]
-                        gv1 = w * grid[gi, gj, gk, 1]
-                        gv2 = w * grid[gi, gj, gk, 2]
-                        v0 += gv0
-                        v1 += gv1
-                        v2 += gv2
-                        c00 += gv0 * d0
-                        c01 += gv0 * d1
-                        c02 += gv0 * d2
-                        c10 += gv1 * d0
-                        c11 += gv1 * d1
-                        c12 += gv1 * d2
-                        c20 += gv2 * d0
-                        c21 += gv2 * d1
-                        c22 += gv2 * d2
-            s = kc[6] * inv_dx
-            v[p, 0] = v0
-            v[p, 1] = v1
-            v[p, 2] = v2
-            C[p, 0, 0] = s * c00
-            C[p, 0, 1] = s * c01
-            C[p, 0, 2] = s * c02
-            C[p, 1, 0] = s * c10
-            C[p, 1, 1] = s * c11
-            C[p, 1, 2] = s * c12
-            C[p, 2, 0] = s * c20
-            C[p, 2, 1] = s * c21
-            C[p, 2, 2] = s * c22
+            sp = _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc)
             x[p, 0] += dt * v[p, 0]
             x[p, 1] += dt * v[p, 1]
             x[p, 2] += dt * v[p, 2]
             _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
-            sp = v0 * v0 + v1 * v1 + v2 * v2
             if sp > vm:
                 vm = sp
             if bad < 0:
@@ -376,6 +466,83 @@ def g2p(x, v, C, F, tau, Jp, mat, mp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vm
                     bad = p
         chunk_vmax2[c] = vm
         chunk_bad[c] = bad
+
+
+@njit(cache=True, nogil=True, parallel=True, fastmath=FAST)
+def g2p_jfluid(x, v, C, Jp, grid, ox, oy, oz, inv_dx, dt, kc, chunk_vmax2, chunk_bad):
+    """g2p for a state whose particles are all J-fluid (Taichi mpm3d's model): the same
+    gather and advection, with the material update (J *= 1 + dt tr C) inline and no F_E,
+    SVD or stress; 2x faster than the general g2p (measured), same contract."""
+    n = x.shape[0]
+    nch = chunk_vmax2.shape[0]
+    nx, ny, nz = grid.shape[0], grid.shape[1], grid.shape[2]
+    g = grid.reshape(-1)
+    sx, sy = ny * nz, nz
+    for c in prange(nch):
+        lo = c * n // nch
+        hi = (c + 1) * n // nch
+        vm = kc[0]
+        bad = -1
+        for p in range(lo, hi):
+            sp = _gather(p, x, v, C, g, sx, sy, ox, oy, oz, inv_dx, kc)
+            x[p, 0] += dt * v[p, 0]
+            x[p, 1] += dt * v[p, 1]
+            x[p, 2] += dt * v[p, 2]
+            Jp[p] *= kc[1] + dt * (C[p, 0, 0] + C[p, 1, 1] + C[p, 2, 2])
+            if sp > vm:
+                vm = sp
+            if bad < 0:
+                Y0 = (x[p, 0] - ox) * inv_dx - kc[3]
+                Y1 = (x[p, 1] - oy) * inv_dx - kc[3]
+                Y2 = (x[p, 2] - oz) * inv_dx - kc[3]
+                ok = (
+                    Y0 >= kc[0]
+                    and Y1 >= kc[0]
+                    and Y2 >= kc[0]
+                    and Y0 < nx - 2
+                    and Y1 < ny - 2
+                    and Y2 < nz - 2
+                    and math.isfinite(sp)
+                    and math.isfinite(Jp[p])
+                )
+                if not ok:
+                    bad = p
+        chunk_vmax2[c] = vm
+        chunk_bad[c] = bad
+
+
+@njit(cache=True, nogil=True)
+def substep_jfluid_box(
+    x, v, C, Jp, vol0, mass, bulk, grid, o, inv_dx, dt, kc, dt64, g3, bound, axis, origin3,
+    inv_dx64, shape3, n_slabs, slab_of, slab_start, order, groups, box, dirty, chunk_vmax2,
+    chunk_bad,
+):  # fmt: skip
+    """One whole substep of the J-fluid fast path in the box (no colliders): bin, clear,
+    p2g_jfluid, grid update, g2p_jfluid, the same kernels in the same order as the
+    driver would call them (clear and update serially), in one dispatch (the five Python-side calls with ~20 arguments
+    each cost ~9% of a 32k-particle substep, measured). o: origin, and inv_dx, dt in the
+    state's dtype. Returns bin_particles' answer: >= 0 means nothing ran (a particle is
+    outside the grid); G2P's checks are in chunk_bad as usual."""
+    n_threads = groups.shape[1] - 1
+    bad = bin_particles(
+        x, axis, origin3, inv_dx64, shape3, n_slabs, n_threads, slab_of, slab_start, order,
+        groups, box,
+    )  # fmt: skip
+    if bad >= 0:
+        return bad
+    # clear and grid update serially: on the box they are ~2% of the substep, and each
+    # parallel region is a barrier that a loaded machine can stall
+    for i in range(dirty[0], dirty[3]):
+        _clear_slice(grid, i, dirty)
+    dirty[:] = box
+    p2g_jfluid(
+        x, v, C, Jp, vol0, mass, bulk, grid, o[0], o[1], o[2], inv_dx, dt, kc, slab_start, order,
+        groups,
+    )  # fmt: skip
+    for i in range(box[0], box[3]):
+        _update_slice(grid, i, dt64, g3[0], g3[1], g3[2], bound, box)
+    g2p_jfluid(x, v, C, Jp, grid, o[0], o[1], o[2], inv_dx, dt, kc, chunk_vmax2, chunk_bad)
+    return -1
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -522,15 +689,7 @@ def grid_update_colliders(
                         imp[i, idx, 4] += rz * jx - rx * jz
                         imp[i, idx, 5] += rx * jy - ry * jx
                         vx, vy, vz = ux, uy, uz
-                    if (i < bound and vx < 0.0) or (i > nx - bound and vx > 0.0):
-                        vx = 0.0
-                    if (j < bound and vy < 0.0) or (j > ny - bound and vy > 0.0):
-                        vy = 0.0
-                    if (k < bound and vz < 0.0) or (k > nz - bound and vz > 0.0):
-                        vz = 0.0
-                    grid[i, j, k, 0] = vx
-                    grid[i, j, k, 1] = vy
-                    grid[i, j, k, 2] = vz
+                    _store_bounded(grid, i, j, k, vx, vy, vz, nx, ny, nz, bound)
 
 
 @njit(cache=True, nogil=True)

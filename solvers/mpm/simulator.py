@@ -379,10 +379,18 @@ class MPMSimulator:
         self.vol0 = vol.astype(dt)
         self.mass = (vol * rho).astype(dt)
         self.mp = mp
+        # material dispatch hoisted out of the particle loops where one kernel serves all
+        # (one J-fluid bulk modulus: several J-fluid objects of different E take the general path)
+        bulk = np.unique(mp[mat, cm.COL_BULK])
+        self.all_jfluid = bool(np.all(elastic == cm.J_FLUID)) and len(bulk) == 1
+        self.jfluid_bulk = dt.type(bulk[0]) if len(bulk) else dt.type(0)
         self.mpd = mp.astype(dt)
         self.kc = K.constants(dt)
         self.domain = domain
         self.grid = np.zeros((*domain.shape, 4), dt)
+        self.box = np.zeros(6, np.int64)  # nodes the coming P2G touches (bin_particles)
+        self.dirty = np.zeros(6, np.int64)  # nodes the last P2G touched (empty: all zero)
+        self._o_t = None  # origin in the state's dtype (fast path)
         # slab colouring along the longest particle extent
         ext = self.x.max(axis=0) - self.x.min(axis=0)
         self.axis = int(np.argmax(ext))
@@ -424,29 +432,69 @@ class MPMSimulator:
         return self._substep(dt)
 
     def _substep(self, dt: float) -> np.ndarray:
-        d = self.domain
-        t = self.dtype.type
-        o = d.origin
-        inv_dx = 1.0 / d.dx
         if self.pose_track is not None and self.moving:
             self.colliders.set_poses(
                 self.moving, self.pose_track.sample(self.time + dt)[: len(self.moving)]
             )
-        bad = K.bin_particles(
-            self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
-            self.slab_of, self.slab_start, self.order, self.groups,
+        if self.all_jfluid and self.carr is None:
+            imp = self._substep_jfluid_box(dt)
+        else:
+            imp = self._substep_general(dt)
+        self.time += dt
+        self._substep_in_frame += 1
+        bad = self.chunk_bad[self.chunk_bad >= 0]
+        if len(bad):
+            self._raise_bad(int(bad.min()))
+        self.last_impulses = imp
+        return imp
+
+    def _substep_jfluid_box(self, dt: float) -> np.ndarray:
+        """The same kernels as _substep_general, in one dispatch (K.substep_jfluid_box)."""
+        d = self.domain
+        t = self.dtype.type
+        inv_dx = 1.0 / d.dx
+        if self._o_t is None:
+            self._o_t = d.origin.astype(self.dtype)
+        bad = K.substep_jfluid_box(
+            self.x, self.v, self.C, self.Jp, self.vol0, self.mass, self.jfluid_bulk, self.grid,
+            self._o_t, t(inv_dx), t(dt), self.kc, float(dt), self.gravity, self.preset.bound,
+            self.axis, d.origin, inv_dx, self.shape3, self.n_slabs, self.slab_of,
+            self.slab_start, self.order, self.groups, self.box, self.dirty, self.chunk_vmax2,
+            self.chunk_bad,
         )  # fmt: skip
         if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
             self._raise_bad(int(bad))
-        K.clear_grid(self.grid)
-        K.p2g(
-            self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass, self.mpd,
-            self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
-            self.slab_start, self.order, self.groups,
+        return np.zeros((0, 6))
+
+    def _substep_general(self, dt: float) -> np.ndarray:
+        d = self.domain
+        t = self.dtype.type
+        o = d.origin
+        inv_dx = 1.0 / d.dx
+        bad = K.bin_particles(
+            self.x, self.axis, o, inv_dx, self.shape3, self.n_slabs, self.n_threads,
+            self.slab_of, self.slab_start, self.order, self.groups, self.box,
         )  # fmt: skip
+        if bad >= 0:  # moved out by the caller between substeps (G2P catches the rest)
+            self._raise_bad(int(bad))
+        # only the nodes the previous P2G touched are non-zero
+        K.clear_grid(self.grid, self.dirty)
+        self.dirty[:] = self.box
+        if self.all_jfluid:
+            K.p2g_jfluid(
+                self.x, self.v, self.C, self.Jp, self.vol0, self.mass, self.jfluid_bulk,
+                self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
+                self.slab_start, self.order, self.groups,
+            )  # fmt: skip
+        else:
+            K.p2g(
+                self.x, self.v, self.C, self.tau, self.Jp, self.mat, self.vol0, self.mass,
+                self.mpd, self.grid, t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc,
+                self.slab_start, self.order, self.groups,
+            )  # fmt: skip
         g = self.gravity
         if self.carr is None:
-            K.grid_update_box(self.grid, dt, g[0], g[1], g[2], self.preset.bound)
+            K.grid_update_box(self.grid, dt, g[0], g[1], g[2], self.preset.bound, self.box)
             imp = np.zeros((0, 6))
         else:
             a = self.carr
@@ -456,16 +504,17 @@ class MPMSimulator:
                 a.planes, a.fields, a.data, a.poses, centers, self.imp,
             )  # fmt: skip
             imp = self.imp.sum(axis=0)
-        K.g2p(
-            self.x, self.v, self.C, self.F, self.tau, self.Jp, self.mat, self.mp, self.grid,
-            t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc, self.chunk_vmax2, self.chunk_bad,
-        )  # fmt: skip
-        self.time += dt
-        self._substep_in_frame += 1
-        bad = self.chunk_bad[self.chunk_bad >= 0]
-        if len(bad):
-            self._raise_bad(int(bad.min()))
-        self.last_impulses = imp
+        if self.all_jfluid:
+            K.g2p_jfluid(
+                self.x, self.v, self.C, self.Jp, self.grid, t(o[0]), t(o[1]), t(o[2]),
+                t(inv_dx), t(dt), self.kc, self.chunk_vmax2, self.chunk_bad,
+            )  # fmt: skip
+        else:
+            K.g2p(
+                self.x, self.v, self.C, self.F, self.tau, self.Jp, self.mat, self.mp, self.grid,
+                t(o[0]), t(o[1]), t(o[2]), t(inv_dx), t(dt), self.kc, self.chunk_vmax2,
+                self.chunk_bad,
+            )  # fmt: skip
         return imp
 
     def _raise_bad(self, pidx: int) -> None:
