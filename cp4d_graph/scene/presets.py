@@ -51,7 +51,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "lift": {"gaussians_per_object": 1500},
         "mpm": {"cells_across": 8, "particles_per_cell_axis": 2, "cfl": 0.5, "substep_budget": 1000},
         "pbd": {"particles_across": 8, "iterations": 2, "max_particles": 20000},
-        "rigid": {"substeps": 8, "iterations": 8},
+        # 16, not 8: at 1/240 s a 2.5 m/s puck-on-puck hit (examples/shuffleboard.yaml)
+        # overlaps 7 mm before the impulses catch it; rigid substeps cost little.
+        "rigid": {"substeps": 16, "iterations": 8},
         "render": {"resolution_scale": 0.5, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 48, "sky_gaussians": 600},
     },

@@ -17,10 +17,10 @@ from tests.spine.conftest import EXAMPLE_FILES, EXAMPLES, build_files, errors, e
 # Object names are fixed-width unicode arrays, which zarr 3 marks as not yet specified.
 pytestmark = pytest.mark.filterwarnings("ignore:.*does not have a Zarr V3 specification")
 
-# The CI build of every example: the draft preset, with the duration cut to 0.1 s and a
-# 3-frame orbit so that all eleven fit CI's time (benchmarks/scenes.py builds them whole).
-# A cold run compiles every solver's and the rasterizer's Numba kernels inside this build.
-CI = {"preset": "draft", "duration": 0.1, "cameras": {"orbit": {"frames": 3}}}
+# The CI build of every example: the whole scene at the draft preset, with a 3-frame orbit
+# (the orbit only re-renders the same frames from more views). A cold run compiles every
+# solver's and the rasterizer's Numba kernels inside this build.
+CI = {"preset": "draft", "cameras": {"orbit": {"frames": 3}}}
 
 
 @pytest.fixture(scope="module")
