@@ -12,14 +12,14 @@ cp4d runs solvers.mpm.MPMSimulator.substep (the production path, not a copy of i
 Taichi runs as a subprocess (its own process, same machine, same moment).
 
 Run:  python benchmarks/mpm_speed.py [--steps 500] [--reps 3] [--skip-taichi] [--threads N]
-                                      [--omp-wait-policy passive]
+                                      [--omp-wait-policy active]
 
 OpenMP wait policy: Numba's OpenMP threads spin at every barrier (GNU default). On a shared,
 oversubscribed machine a spinning thread holds its core while its partner waits for one, and
 2 threads ran 7x slower than 1 (0.87 vs 6.4 M/s at load 3, measured); with
-OMP_WAIT_POLICY=passive they ran at 6.5 M/s under the same load (and 6.5 vs 10.9 M/s spinning
-on a quiet machine). The policy is process-global and must be set before Numba starts its
-thread pool, so this script sets it (default passive; --omp-wait-policy "" leaves it alone).
+OMP_WAIT_POLICY=passive they ran at 6.5 M/s under the same load. cp4d therefore defaults to
+passive (solvers/__init__.py; benchmarks/omp_wait_policy.py measures every policy on a quiet
+and a loaded machine). --omp-wait-policy sets it for this run (Taichi's subprocess inherits it).
 """
 
 from __future__ import annotations
@@ -153,12 +153,13 @@ def main() -> None:
     )
     ap.add_argument(
         "--omp-wait-policy",
-        default="passive",
-        help="OMP_WAIT_POLICY for Numba's OpenMP threads ('' = leave the environment alone)",
+        default="",
+        help="OMP_WAIT_POLICY for Numba's OpenMP threads, e.g. active "
+        "(default: the environment's, else cp4d's passive)",
     )
     args = ap.parse_args()
-    if args.omp_wait_policy:
-        os.environ.setdefault("OMP_WAIT_POLICY", args.omp_wait_policy)
+    if args.omp_wait_policy:  # before anything imports solvers (its setdefault) or Numba
+        os.environ["OMP_WAIT_POLICY"] = args.omp_wait_policy
     if args.threads:
         import numba
 

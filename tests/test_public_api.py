@@ -30,3 +30,39 @@ def test_package_import_pulls_in_no_heavy_library():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def _wait_policy_after(code: str, **env: str) -> str:
+    import os
+
+    full = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT")}
+    full.update(env)
+    out = subprocess.run(
+        [sys.executable, "-c", code + "; import os; print(os.environ.get('OMP_WAIT_POLICY'))"],
+        capture_output=True, text=True, check=True, env=full,
+    )  # fmt: skip
+    return out.stdout.rstrip("\n").split("\n")[-1]
+
+
+def test_solvers_default_openmp_threads_to_passive_waiting_before_numba_starts():
+    # every solver package, and the CLI's first solver import, get the default
+    for mod in ("solvers.mpm", "solvers.pbd", "solvers.rigid", "solvers.splats", "solvers.errors"):
+        assert _wait_policy_after(f"import {mod}") == "PASSIVE", mod
+    # it must be in place before Numba's thread pool exists, i.e. before numba is imported
+    assert _wait_policy_after("import solvers, sys; assert 'numba' not in sys.modules") == "PASSIVE"
+
+
+def test_a_users_openmp_wait_policy_is_kept():
+    assert _wait_policy_after("import solvers.mpm", OMP_WAIT_POLICY="ACTIVE") == "ACTIVE"
+    assert _wait_policy_after("import solvers.mpm", OMP_WAIT_POLICY="") == ""
+    # a user tuning libgomp's spinning directly is left alone too
+    assert _wait_policy_after("import solvers.mpm", GOMP_SPINCOUNT="10000") == "None"
+
+
+def test_the_cli_sets_the_policy_before_any_solver_or_numba_import():
+    code = (
+        "import sys; from cp4d_graph import cli; "
+        "assert 'numba' not in sys.modules and 'torch' not in sys.modules; "
+        "cli.main(['status', '--store', sys.argv[0] + '.none'])"
+    )
+    assert _wait_policy_after(code.replace("sys.argv[0]", "'/nonexistent/x'")) == "PASSIVE"

@@ -12,16 +12,7 @@ Arrays in, arrays out; no graph imports. The API (see docs/pbd.md)::
     g = s.gaussians()                      # means / scales / rotations / opacities for rendering
 """
 
-import os
-
-# Numba's OpenMP workers spin between parallel regions by default. On a shared machine
-# (2 cores, several processes) that spinning starves the threads doing the work: the 20k
-# benchmark measured 0.41x Taichi with the default and 1.31x with passive waiting, in the
-# same run (docs/pbd.md). A user's own setting wins; it only acts if set before Numba
-# starts its thread pool.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-from solvers.pbd.options import (  # noqa: E402
+from solvers.pbd.options import (
     PRESETS,
     Diagnostics,
     Domain,
@@ -30,8 +21,8 @@ from solvers.pbd.options import (  # noqa: E402
     Preset,
     get_preset,
 )
-from solvers.pbd.solver import Frame, PBFSolver, Plan, RunResult, lattice_constants  # noqa: E402
-from solvers.pbd.sources import Emitter, FluidVolume, lattice_in_box  # noqa: E402
+from solvers.pbd.solver import Frame, PBFSolver, Plan, RunResult, lattice_constants
+from solvers.pbd.sources import Emitter, FluidVolume, lattice_in_box
 
 __all__ = [
     "PRESETS",
