@@ -223,6 +223,70 @@ def energy_fixed_corotated(F, U, sig, V, mu, lam) -> float:
     )
 
 
+# The polar fast path below handles F with det F above this (and Newton converging within
+# POLAR_MAX_ITER); anything more distorted, inverted or degenerate goes through svd3.
+POLAR_MIN_J = 0.05
+POLAR_MAX_ITER = 12
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff_fixed_corotated_polar(F, mu, lam, tau, X) -> bool:
+    """The fixed-corotated stress without an SVD: R from the polar decomposition F = R S by
+    Newton's iteration X <- (X + X^-T) / 2 (quadratic; 3-4 steps for the near-identity F of
+    most substeps), then tau = 2 mu (F - R) F^T + lam (J - 1) J I. For det F > 0, R equals
+    svd3's U V^T, so this is the same stress as kirchhoff_fixed_corotated to round-off.
+
+    Returns False, writing nothing, where it does not apply (det F <= POLAR_MIN_J, or no
+    convergence): the caller then takes the SVD path. X: 3x3 scratch, receives R.
+    """
+    J = _det3(F)
+    if not J > POLAR_MIN_J:
+        return False
+    x00, x01, x02 = F[0, 0], F[0, 1], F[0, 2]
+    x10, x11, x12 = F[1, 0], F[1, 1], F[1, 2]
+    x20, x21, x22 = F[2, 0], F[2, 1], F[2, 2]
+    ok = False
+    for _ in range(POLAR_MAX_ITER):
+        # X^-T = cofactor(X) / det X
+        c00 = x11 * x22 - x12 * x21
+        c01 = x12 * x20 - x10 * x22
+        c02 = x10 * x21 - x11 * x20
+        c10 = x02 * x21 - x01 * x22
+        c11 = x00 * x22 - x02 * x20
+        c12 = x01 * x20 - x00 * x21
+        c20 = x01 * x12 - x02 * x11
+        c21 = x02 * x10 - x00 * x12
+        c22 = x00 * x11 - x01 * x10
+        h = 0.5 / (x00 * c00 + x01 * c01 + x02 * c02)
+        n00, n01, n02 = 0.5 * x00 + h * c00, 0.5 * x01 + h * c01, 0.5 * x02 + h * c02
+        n10, n11, n12 = 0.5 * x10 + h * c10, 0.5 * x11 + h * c11, 0.5 * x12 + h * c12
+        n20, n21, n22 = 0.5 * x20 + h * c20, 0.5 * x21 + h * c21, 0.5 * x22 + h * c22
+        d = max(
+            abs(n00 - x00), abs(n01 - x01), abs(n02 - x02),
+            abs(n10 - x10), abs(n11 - x11), abs(n12 - x12),
+            abs(n20 - x20), abs(n21 - x21), abs(n22 - x22),
+        )  # fmt: skip
+        x00, x01, x02 = n00, n01, n02
+        x10, x11, x12 = n10, n11, n12
+        x20, x21, x22 = n20, n21, n22
+        if d < 1e-9:  # quadratic: the next step would move it by < 1e-17
+            ok = True
+            break
+    if not ok:
+        return False
+    X[0, 0], X[0, 1], X[0, 2] = x00, x01, x02
+    X[1, 0], X[1, 1], X[1, 2] = x10, x11, x12
+    X[2, 0], X[2, 1], X[2, 2] = x20, x21, x22
+    p = lam * (J - 1.0) * J
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s += (F[i, k] - X[i, k]) * F[j, k]
+            tau[i, j] = 2.0 * mu * s + (p if i == j else 0.0)
+    return True
+
+
 @njit(cache=True, nogil=True)
 def kirchhoff_neo_hookean(F, U, sig, V, mu, lam, tau):
     """tau = mu (F F^T - I) + lam log(J) I (compressible Neo-Hookean)."""
@@ -234,6 +298,18 @@ def kirchhoff_neo_hookean(F, U, sig, V, mu, lam, tau):
     p = lam * math.log(J)
     for i in range(3):
         tau[i, i] += p
+
+
+@njit(cache=True, nogil=True)
+def kirchhoff_neo_hookean_direct(F, mu, lam, tau):
+    """kirchhoff_neo_hookean without an SVD (F F^T = U S^2 U^T, J = det F): the same stress
+    for every F, inverted included (J is floored the same way)."""
+    J = max(_det3(F), SIG_FLOOR)
+    p = lam * math.log(J)
+    for i in range(3):
+        for j in range(3):
+            s = F[i, 0] * F[j, 0] + F[i, 1] * F[j, 1] + F[i, 2] * F[j, 2]
+            tau[i, j] = mu * (s - (1.0 if i == j else 0.0)) + (p if i == j else 0.0)
 
 
 @njit(cache=True, nogil=True)

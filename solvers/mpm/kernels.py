@@ -387,8 +387,24 @@ def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
             for k in range(3):
                 s += ((1.0 if i == k else 0.0) + dt * C[p, i, k]) * F[p, k, j]
             Ft[i, j] = s
-    cm.svd3(Ft, U, sig, V, work)
     plastic = int(mp[row, cm.COL_PLASTIC])
+    # Purely elastic particles skip the SVD (~60% of a jelly substep): fixed corotated needs
+    # only R (polar fast path; it declines inverted or degenerate F), Neo-Hookean only F F^T.
+    if plastic == cm.PLASTIC_NONE and model != cm.STVK_HENCKY:
+        done = True
+        if model == cm.NEO_HOOKEAN:
+            cm.kirchhoff_neo_hookean_direct(Ft, mp[row, cm.COL_MU], mp[row, cm.COL_LAM], tt)
+        else:
+            done = cm.kirchhoff_fixed_corotated_polar(
+                Ft, mp[row, cm.COL_MU], mp[row, cm.COL_LAM], tt, work[0]
+            )
+        if done:
+            for i in range(3):
+                for j in range(3):
+                    F[p, i, j] = Ft[i, j]
+                    tau[p, i, j] = tt[i, j]
+            return
+    cm.svd3(Ft, U, sig, V, work)
     mu = mp[row, cm.COL_MU]
     lam = mp[row, cm.COL_LAM]
     if plastic == cm.VON_MISES:

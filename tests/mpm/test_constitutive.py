@@ -80,6 +80,49 @@ def test_kirchhoff_stress_is_energy_derivative(model, kirchhoff, energy):
     assert np.allclose(tau, 0.0, atol=1e-9)
 
 
+def test_fixed_corotated_polar_fast_path_equals_the_svd_path():
+    """The SVD-free stress used for purely elastic fixed-corotated particles: the same tau as
+    the SVD path wherever it accepts F (det F > POLAR_MIN_J), and it declines the rest."""
+    mu, lam = 3.7e4, 5.5e4
+    accepted = declined = 0
+    for amp in (1e-7, 1e-3, 0.1, 0.5, 1.5):
+        for _ in range(60):
+            F = np.eye(3) + amp * RNG.normal(size=(3, 3))
+            tau, R = np.full((3, 3), np.nan), np.empty((3, 3))
+            ok = cm.kirchhoff_fixed_corotated_polar(F, mu, lam, tau, R)
+            if np.linalg.det(F) <= cm.POLAR_MIN_J:
+                assert not ok and np.isnan(tau).all()  # declined, nothing written
+                declined += 1
+                continue
+            assert ok
+            accepted += 1
+            U, s, V = _svd(F)
+            ref = np.empty((3, 3))
+            cm.kirchhoff_fixed_corotated(F, U, s, V, mu, lam, ref)
+            assert np.allclose(tau, ref, rtol=0, atol=1e-10 * (mu + lam))
+            assert np.allclose(R, U @ V.T, atol=1e-10) and np.allclose(R.T @ R, np.eye(3))
+    assert accepted > 200 and declined > 5  # both branches ran
+    # an inverted element goes to the SVD path (its rotation-variant R has det +1)
+    F = np.diag([1.0, 1.0, -0.5])
+    assert not cm.kirchhoff_fixed_corotated_polar(F, mu, lam, np.empty((3, 3)), np.empty((3, 3)))
+
+
+def test_neo_hookean_direct_stress_equals_the_svd_path():
+    mu, lam = 3.7e4, 5.5e4
+    for trial in range(60):
+        F = np.eye(3) + 0.5 * RNG.normal(size=(3, 3))
+        if trial % 5 == 0:
+            F[:, 0] *= -1.0  # inverted: both floor J the same way
+        tau = np.empty((3, 3))
+        cm.kirchhoff_neo_hookean_direct(F, mu, lam, tau)
+        U, s, V = _svd(F)
+        ref = np.empty((3, 3))
+        cm.kirchhoff_neo_hookean(F, U, s, V, mu, lam, ref)
+        assert np.allclose(
+            tau, ref, rtol=0, atol=1e-9 * (mu + lam) * max(1.0, np.abs(F).max() ** 2)
+        )
+
+
 def test_von_mises_projects_onto_the_yield_surface():
     mu, sy = 1e5, 2e3
     sig = np.array([1.05, 0.99, 0.97])
