@@ -8,6 +8,8 @@ sticky-normal bound=3 box, gravity 9.8):
           substeps) must match Taichi's.
   jelly   fixed-corotated elastic (E=1e4, nu=0.3, rho=1000), dt 2e-4, against
           benchmarks/mpm_taichi_jelly.py.
+  bounce  the jelly cube thrown down at 2 m/s onto a slip plane 5 cm below it (cp4d only: the
+          deformed case, where F is far from the identity; it hits the plane at substep 125).
 cp4d runs solvers.mpm.MPMSimulator.substep (the production path, not a copy of it).
 Taichi runs as a subprocess (its own process, same machine, same moment).
 
@@ -66,13 +68,23 @@ def make_sim(workload: str, n_grid: int):
     dx = 1.0 / n_grid
     pos = lattice(n_grid).astype(np.float64)
     vol = np.full(len(pos), (0.5 * dx) ** 3)
+    colliders, v0 = None, (0.0, 0.0, 0.0)
     if workload == "anchor":
         mat = JFluidMaterial(E=400.0, rho=1.0)
     else:
         mat = ElasticMaterial(E=1e4, nu=0.3, rho=1000.0, model="fixed_corotated")
-    obj = MPMObject(workload, mat, ParticleShape(pos, vol))
+    if workload == "bounce":
+        from solvers.colliders import BoundaryCondition, Colliders
+
+        colliders = Colliders()
+        colliders.add_plane((0, 0.4, 0), (0, 1, 0), condition=BoundaryCondition.SLIP, name="floor")
+        v0 = (0.0, -2.0, 0.0)
+    obj = MPMObject(workload, mat, ParticleShape(pos, vol), v0)
     dom = Domain(origin=np.zeros(3), dx=dx, shape=(n_grid,) * 3)
-    sim = MPMSimulator([obj], gravity=(0, -9.8, 0), dtype=np.float32, domain=dom, duration=1.0)
+    sim = MPMSimulator(
+        [obj], gravity=(0, -9.8, 0), dtype=np.float32, domain=dom, duration=1.0,
+        colliders=colliders,
+    )  # fmt: skip
     sim.plan()
     return sim
 
@@ -144,7 +156,7 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--n-grid", type=int, default=64)
     ap.add_argument("--skip-taichi", action="store_true")
-    ap.add_argument("--workloads", default="anchor,jelly")
+    ap.add_argument("--workloads", default="anchor,jelly,bounce")
     ap.add_argument(
         "--threads", type=int, default=0, help="threads for both engines (0: their defaults)"
     )
@@ -168,7 +180,7 @@ def main() -> None:
     jelly_script = ROOT / "benchmarks" / "mpm_taichi_jelly.py"
     for wl in args.workloads.split(","):
         res = [run_cp4d(wl, args.n_grid, args.steps, args.reps, 2e-4)]
-        if not args.skip_taichi:
+        if not args.skip_taichi and wl != "bounce":
             script = ANCHOR if wl == "anchor" else jelly_script
             for extra in ([], ["--serial-p2g"]):
                 th = ["--threads", str(args.threads)] if args.threads else []
