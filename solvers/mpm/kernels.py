@@ -388,46 +388,38 @@ def _update_material(p, F, tau, Jp, mat, mp, C, dt, kc, Ft, U, sig, V, tt, work)
                 s += ((1.0 if i == k else 0.0) + dt * C[p, i, k]) * F[p, k, j]
             Ft[i, j] = s
     plastic = int(mp[row, cm.COL_PLASTIC])
-    # Purely elastic particles skip the SVD (~60% of a jelly substep): fixed corotated needs
-    # only R (polar fast path; it declines inverted or degenerate F), Neo-Hookean only F F^T.
-    if plastic == cm.PLASTIC_NONE and model != cm.STVK_HENCKY:
-        done = True
-        if model == cm.NEO_HOOKEAN:
-            cm.kirchhoff_neo_hookean_direct(Ft, mp[row, cm.COL_MU], mp[row, cm.COL_LAM], tt)
-        else:
-            done = cm.kirchhoff_fixed_corotated_polar(
-                Ft, mp[row, cm.COL_MU], mp[row, cm.COL_LAM], tt, work[0]
-            )
-        if done:
-            for i in range(3):
-                for j in range(3):
-                    F[p, i, j] = Ft[i, j]
-                    tau[p, i, j] = tt[i, j]
-            return
-    cm.svd3(Ft, U, sig, V, work)
     mu = mp[row, cm.COL_MU]
     lam = mp[row, cm.COL_LAM]
-    if plastic == cm.VON_MISES:
-        Jp[p] = cm.return_von_mises(
-            sig, Jp[p], mu, mp[row, cm.COL_YIELD], mp[row, cm.COL_HARDENING]
-        )
-    elif plastic == cm.DRUCKER_PRAGER:
-        Jp[p] = cm.return_drucker_prager(
-            sig, Jp[p], mu, lam, mp[row, cm.COL_DP_ALPHA], mp[row, cm.COL_COHESION_STRAIN]
-        )
-    elif plastic == cm.SNOW:
-        Jp[p] = cm.return_snow(sig, Jp[p], mp[row, cm.COL_THETA_C], mp[row, cm.COL_THETA_S])
-        h = cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
-        mu *= h
-        lam *= h
-    if plastic != cm.PLASTIC_NONE:
-        cm._usvt(U, sig[0], sig[1], sig[2], V, Ft)
+    # Purely elastic particles skip the SVD (~60% of a jelly substep): fixed corotated needs
+    # only R (polar fast path; it declines inverted or degenerate F), Neo-Hookean only F F^T.
+    fast = False
+    if plastic == cm.PLASTIC_NONE:
+        if model == cm.NEO_HOOKEAN:
+            cm.kirchhoff_neo_hookean_direct(Ft, mu, lam, tt)
+            fast = True
+        elif model == cm.FIXED_COROTATED:
+            fast = cm.kirchhoff_fixed_corotated_polar(Ft, mu, lam, tt, work[0])
+    if not fast:
+        cm.svd3(Ft, U, sig, V, work)
+        if plastic == cm.VON_MISES:
+            Jp[p] = cm.return_von_mises(
+                sig, Jp[p], mu, mp[row, cm.COL_YIELD], mp[row, cm.COL_HARDENING]
+            )
+        elif plastic == cm.DRUCKER_PRAGER:
+            Jp[p] = cm.return_drucker_prager(
+                sig, Jp[p], mu, lam, mp[row, cm.COL_DP_ALPHA], mp[row, cm.COL_COHESION_STRAIN]
+            )
+        elif plastic == cm.SNOW:
+            Jp[p] = cm.return_snow(sig, Jp[p], mp[row, cm.COL_THETA_C], mp[row, cm.COL_THETA_S])
+            h = cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+            mu *= h
+            lam *= h
+        if plastic != cm.PLASTIC_NONE:
+            cm._usvt(U, sig[0], sig[1], sig[2], V, Ft)
+        cm.kirchhoff(model, Ft, U, sig, V, mu, lam, tt)
     for i in range(3):
         for j in range(3):
             F[p, i, j] = Ft[i, j]
-    cm.kirchhoff(model, Ft, U, sig, V, mu, lam, tt)
-    for i in range(3):
-        for j in range(3):
             tau[p, i, j] = tt[i, j]
 
 
