@@ -45,48 +45,10 @@ if not ANCHOR.exists():
     ANCHOR = ROOT.parent / "shared" / "anchors" / "taichi_mpm3d.py"
 
 
-def lattice(n_grid: int) -> np.ndarray:
-    dx = 1.0 / n_grid
-    nc = n_grid // 4
-    g = (np.arange(2 * nc) + 0.5) * (0.5 * dx)
-    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
-    return (np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) + np.array([0.375, 0.45, 0.375])).astype(
-        np.float32
-    )
-
-
 def make_sim(workload: str, n_grid: int):
-    from solvers.mpm import (
-        Domain,
-        ElasticMaterial,
-        JFluidMaterial,
-        MPMObject,
-        MPMSimulator,
-        ParticleShape,
-    )
+    from solvers.mpm.validation import mpm3d_workload
 
-    dx = 1.0 / n_grid
-    pos = lattice(n_grid).astype(np.float64)
-    vol = np.full(len(pos), (0.5 * dx) ** 3)
-    colliders, v0 = None, (0.0, 0.0, 0.0)
-    if workload == "anchor":
-        mat = JFluidMaterial(E=400.0, rho=1.0)
-    else:
-        mat = ElasticMaterial(E=1e4, nu=0.3, rho=1000.0, model="fixed_corotated")
-    if workload == "bounce":
-        from solvers.colliders import BoundaryCondition, Colliders
-
-        colliders = Colliders()
-        colliders.add_plane((0, 0.4, 0), (0, 1, 0), condition=BoundaryCondition.SLIP, name="floor")
-        v0 = (0.0, -2.0, 0.0)
-    obj = MPMObject(workload, mat, ParticleShape(pos, vol), v0)
-    dom = Domain(origin=np.zeros(3), dx=dx, shape=(n_grid,) * 3)
-    sim = MPMSimulator(
-        [obj], gravity=(0, -9.8, 0), dtype=np.float32, domain=dom, duration=1.0,
-        colliders=colliders,
-    )  # fmt: skip
-    sim.plan()
-    return sim
+    return mpm3d_workload(workload, n_grid)
 
 
 def run_cp4d(workload: str, n_grid: int, steps: int, reps: int, dt: float) -> dict:

@@ -8,7 +8,7 @@ For each preset (draft / standard / high) it runs
              its centre of mass against x0 + g t^2 / 2; then the same cube spinning freely
              (3 rad/s, zero gravity) for 0.8 s: the volume error, the time mean of
              sum(J V0) / sum(V0) - 1 against the exact dilatation of a spinning elastic body,
-             rho omega^2 I_perp / (3 K V) = 0.024% (spin_dilatation);
+             rho omega^2 I_perp / (3 K V) = 0.024% (solvers.mpm.validation.spin_dilatation);
 and prints the errors with the wall time of both scenes, as a markdown table, and saves
 a plot of error against wall time (benchmarks/mpm_tradeoff.png).
 
@@ -18,7 +18,6 @@ Run:  python benchmarks/mpm_tradeoff.py [--presets draft,standard,high] [--perio
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -28,51 +27,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solvers.colliders import BoundaryCondition, Colliders  # noqa: E402
 from solvers.mpm import PRESETS, Box, ElasticMaterial, MPMObject, MPMSimulator  # noqa: E402
+from solvers.mpm.validation import bar_frequency, spinning_cube  # noqa: E402
 
 G = 9.81
 
 
-def bar_error(preset, periods: float, L=0.4, w=0.2, E=1e3, rho=10.0) -> tuple[float, float, int]:
-    c = math.sqrt(E / rho)
-    f1 = c / (4 * L)
-    walls = Colliders()
-    walls.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.STICKY, name="clamp")
-    obj = MPMObject("bar", ElasticMaterial(E=E, nu=0.0, rho=rho), Box((0, 0, 0), (L, w, w)))
-    fps = 40 * f1
-    sim = MPMSimulator(
-        [obj], preset=preset, colliders=walls, gravity=(0, 0, 0), fps=fps, duration=periods / f1
-    )
-    sim.plan()
-    X = sim.x[:, 0].copy()
-    sim.v[:, 0] = 0.005 * c * np.sin(np.pi * X / (2 * L))
-    tip = X > L - sim.plan().dx
-    t0 = time.perf_counter()
-    u = []
-    for _ in range(int(periods * 40)):
-        sim.advance_frame()
-        u.append((sim.x[tip, 0] - X[tip]).mean())
-    wall = time.perf_counter() - t0
-    u = np.array(u)
-    t = (np.arange(len(u)) + 1) / fps
-    s = np.sign(u)
-    i = np.nonzero(s[:-1] * s[1:] < 0)[0]
-    zc = t[i] - u[i] * (t[i + 1] - t[i]) / (u[i + 1] - u[i])
-    f = 1.0 / (2 * np.mean(np.diff(zc)))
-    return abs(f / f1 - 1), wall, len(sim.x)
-
-
-def spin_dilatation(x, vol, omega: float, E: float, nu: float, rho: float) -> float:
-    """The exact mean volumetric strain of a traction-free linear-elastic body spinning at
-    omega in equilibrium, for any shape: integrating div(sigma) + rho b = 0 against x gives
-    int sigma dV = int rho b x^T dV (virial theorem), with the centrifugal b = omega^2 r_perp,
-    so int tr(sigma) dV = rho omega^2 I_perp and mean(J) - 1 = rho omega^2 I_perp / (3 K V),
-    I_perp = sum vol |r_perp|^2 over the particles themselves (the discrete body)."""
-    K = E / (3 * (1 - 2 * nu))
-    r = x - (vol[:, None] * x).sum(0) / vol.sum()
-    i_perp = (vol * (r[:, 0] ** 2 + r[:, 1] ** 2)).sum()
-    return rho * omega**2 * i_perp / (3 * K * vol.sum())
+def bar_error(preset, periods: float) -> tuple[float, float, int]:
+    """The bar (L = 0.4 m, 0.2 x 0.2 m section): |f / f1 - 1|, wall time, particles."""
+    r = bar_frequency(preset, L=0.4, width=0.2, E=1e3, rho=10.0, periods=periods)
+    return abs(r["f"] / r["f1"] - 1), r["wall"], r["n_particles"]
 
 
 def settled_mean(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -101,14 +65,14 @@ def settled_mean(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
 
 def drop_errors(preset) -> tuple[float, float, float, float, float, int]:
     """Free fall of a cube for 0.2 s (centre-of-mass error), then the same cube spinning
-    freely (omega = 3 rad/s about z, zero gravity) for 0.8 s: the volume error
-    |<mean J> - 1 - eps|, with <.> the level that the last 0.4 s settles to (settled_mean:
-    the cube starts unstressed, so it breathes about its equilibrium, decaying) and eps the exact equilibrium dilatation
-    of a spinning elastic body (spin_dilatation: 0.024% here). Returns the free-fall error
-    (m), the volume error, the fit's standard error of the settled level,
-    eps, the wall time (s) and the particle count."""
-    E, nu, rho = 1e5, 0.3, 1000.0
-    obj = MPMObject("cube", ElasticMaterial(E=E, nu=nu, rho=rho), Box((0, 1.0, 0), (0.2, 1.2, 0.2)))
+    freely (validation.spinning_cube: omega = 3 rad/s about z, zero gravity, 0.8 s): the
+    volume error |<mean J> - 1 - eps|, with <.> the level that the last 0.4 s settles to
+    (settled_mean: the cube starts unstressed, so it breathes about its equilibrium,
+    decaying) and eps the exact equilibrium dilatation (validation.spin_dilatation: 0.024%
+    here). Returns the free-fall error (m), the volume error, the fit's standard error of
+    the settled level, eps, the wall time (s) and the particle count."""
+    mat = ElasticMaterial(E=1e5, nu=0.3, rho=1000.0)
+    obj = MPMObject("cube", mat, Box((0, 1.0, 0), (0.2, 1.2, 0.2)))
     sim = MPMSimulator([obj], preset=preset, fps=50, duration=0.2)
     sim.plan()
     m = sim.mass
@@ -118,23 +82,9 @@ def drop_errors(preset) -> tuple[float, float, float, float, float, int]:
         sim.advance_frame()
     com = (m[:, None] * sim.x).sum(0) / m.sum()
     ff = abs(com[1] - (com0[1] - 0.5 * G * sim.time**2))
-    omega, fps, duration = 3.0, 250, 0.8
-    spin = MPMSimulator([obj], preset=preset, fps=fps, duration=duration, gravity=(0, 0, 0))
-    spin.plan()
-    eps = spin_dilatation(spin.x.astype(np.float64), spin.vol0, omega, E, nu, rho)
-    r = spin.x - spin.x.mean(axis=0)
-    spin.v[:] = omega * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1)
-    spin.C[:] = np.array([[0, -omega, 0], [omega, 0, 0], [0, 0, 0]])
-    n = int(round(fps * duration))
-    dil, ts = [], []
-    for k in range(n):
-        spin.advance_frame()
-        if k >= n // 2:  # about 13 breathing periods (about 30 ms each)
-            J = np.linalg.det(spin.F.astype(np.float64))
-            dil.append((spin.vol0 * J).sum() / spin.vol0.sum() - 1)
-            ts.append(spin.time)
+    spin = spinning_cube(preset, mat, omega=3.0, fps=250, duration=0.8)
     wall = time.perf_counter() - t0
-    t, dil = np.array(ts), np.array(dil)
+    t, dil, eps = spin["t"], spin["dilatation"], spin["exact"]
     mean, spread = settled_mean(t, dil)
     return ff, abs(mean - eps), spread, eps, wall, len(sim.x)
 

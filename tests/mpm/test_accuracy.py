@@ -17,6 +17,7 @@ from solvers.mpm import (
     PlasticMaterial,
     deform_covariances,
 )
+from solvers.mpm.validation import bar_frequency, spinning_cube
 
 G = 9.81
 # CI-sized resolution (the preset studies at full size live in benchmarks/mpm_tradeoff.py)
@@ -100,35 +101,9 @@ def test_bouncing_block_never_gains_energy():
     assert energies[-1] < e0  # it did hit the ground (and lost some to the grid)
 
 
-def _bar_frequency(preset, L=0.4, width=0.1, E=1e3, rho=10.0, periods=2.5):
-    c = math.sqrt(E / rho)
-    f1 = c / (4 * L)
-    walls = Colliders()
-    walls.add_plane((0, 0, 0), (1, 0, 0), condition=BoundaryCondition.STICKY, name="clamp")
-    obj = MPMObject("bar", ElasticMaterial(E=E, nu=0.0, rho=rho), Box((0, 0, 0), (L, width, width)))
-    fps = 40 * f1
-    sim = MPMSimulator(
-        [obj], preset=preset, colliders=walls, gravity=(0, 0, 0), fps=fps, duration=periods / f1
-    )
-    sim.plan()
-    X = sim.x[:, 0].copy()
-    sim.v[:, 0] = 0.005 * c * np.sin(np.pi * X / (2 * L))  # first axial mode shape
-    tip = X > L - sim.plan().dx
-    u = []
-    for _ in range(int(periods * 40)):
-        sim.advance_frame()
-        u.append((sim.x[tip, 0] - X[tip]).mean())
-    u = np.array(u)
-    t = (np.arange(len(u)) + 1) / fps
-    # upward zero crossings of the tip displacement (linear interpolation)
-    s = np.sign(u)
-    idx = np.nonzero((s[:-1] < 0) & (s[1:] >= 0))[0]
-    cross = t[idx] - u[idx] * (t[idx + 1] - t[idx]) / (u[idx + 1] - u[idx])
-    down = np.nonzero((s[:-1] > 0) & (s[1:] <= 0))[0]
-    crossd = t[down] - u[down] * (t[down + 1] - t[down]) / (u[down + 1] - u[down])
-    zc = np.sort(np.concatenate([cross, crossd]))
-    period = 2 * np.mean(np.diff(zc))
-    return 1.0 / period, f1
+def _bar_frequency(preset):
+    r = bar_frequency(preset, L=0.4, width=0.1, E=1e3, rho=10.0, periods=2.5)
+    return r["f"], r["f1"]
 
 
 def test_bar_first_axial_mode_frequency_coarse():
@@ -274,38 +249,15 @@ def test_each_elastic_model_rebounds_without_energy_gain(model):
     )
 
 
-def _spin_dilatation(x, vol, omega, mat):
-    # virial theorem for a traction-free body in equilibrium with the centrifugal load:
-    # int tr(sigma) dV = rho omega^2 I_perp, so mean(J) - 1 = rho omega^2 I_perp / (3 K V)
-    K = mat.E / (3 * (1 - 2 * mat.nu))
-    r = x - (vol[:, None] * x).sum(0) / vol.sum()
-    return mat.rho * omega**2 * (vol * (r[:, 0] ** 2 + r[:, 1] ** 2)).sum() / (3 * K * vol.sum())
-
-
 @pytest.mark.parametrize("model", ["fixed_corotated", "neo_hookean", "stvk_hencky"])
 def test_spinning_block_dilates_by_the_exact_centrifugal_amount(model):
     """A free elastic cube spinning at omega settles (about a decaying breathing mode) at the
     mean volumetric strain rho omega^2 I_perp / (3 K V) exactly, for any shape: this checks
     the bulk modulus each model carries and that rotation itself creates no volume."""
-    omega = 3.0
     mat = ElasticMaterial(E=1e5, nu=0.3, rho=1000, model=model)
-    obj = MPMObject("cube", mat, Box((0, 1.0, 0), (0.2, 1.2, 0.2)))
-    sim = MPMSimulator([obj], preset=TINY, fps=100, duration=1.2, gravity=(0, 0, 0))
-    sim.plan()
-    eps = _spin_dilatation(sim.x.astype(np.float64), sim.vol0, omega, mat)
-    r = sim.x - sim.x.mean(axis=0)
-    sim.v[:] = omega * np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], axis=1)
-    sim.C[:] = np.array([[0, -omega, 0], [omega, 0, 0], [0, 0, 0]])
-    L0 = (sim.mass[:, None] * np.cross(r, sim.v)).sum(0)
-    dil = []
-    for k in range(120):
-        sim.advance_frame()
-        if k >= 60:
-            J = np.linalg.det(sim.F.astype(np.float64))
-            dil.append((sim.vol0 * J).sum() / sim.vol0.sum() - 1)
+    r = spinning_cube(TINY, mat, omega=3.0, fps=100, duration=1.2)
+    eps = r["exact"]
     assert eps == pytest.approx(2.36e-4, rel=0.05)  # the load is well above round-off
-    assert np.mean(dil) == pytest.approx(eps, rel=0.01)  # measured within 0.1%
+    assert np.mean(r["dilatation"]) == pytest.approx(eps, rel=0.01)  # measured within 0.1%
     # and it is still spinning at omega (angular momentum about the centre kept)
-    r = sim.x - (sim.mass[:, None] * sim.x).sum(0) / sim.mass.sum()
-    L = (sim.mass[:, None] * np.cross(r, sim.v)).sum(0)
-    assert L[2] == pytest.approx(L0[2], rel=0.02)
+    assert r["L"] == pytest.approx(r["L0"], rel=0.02)

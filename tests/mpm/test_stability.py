@@ -19,6 +19,7 @@ from solvers.mpm import (
     MPMSimulator,
     ParticleShape,
 )
+from solvers.mpm.validation import mpm3d_workload
 
 SWEEP = PRESETS["draft"].with_(name="sweep", cells_across=3, max_substeps=150)
 
@@ -127,7 +128,6 @@ def test_particles_inside_a_collider_are_an_error_or_removed():
 
 
 def test_particles_outside_a_given_domain_are_an_error():
-    from solvers.mpm import Domain
 
     obj = MPMObject(
         "cube", ElasticMaterial(E=1e4, nu=0.3, rho=1000), Box((0, 0, 0), (0.1, 0.1, 0.1))
@@ -240,23 +240,8 @@ def test_stable_dt_is_the_wave_and_cfl_bound():
 
 
 def _anchor_sim(n_grid: int):
-    """Taichi mpm3d's workload (../shared/anchors/taichi_mpm3d.py): a 0.25^3 lattice cube
-    of J-fluid (E=400) on a unit-cube grid, float32, bound=3 box, gravity 9.8."""
-    dx = 1.0 / n_grid
-    g = (np.arange(n_grid // 2) + 0.5) * (0.5 * dx)
-    X, Y, Z = np.meshgrid(g, g, g, indexing="ij")
-    pos = (np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1) + np.array([0.375, 0.45, 0.375])).astype(
-        np.float32
-    )
-    obj = MPMObject(
-        "anchor",
-        JFluidMaterial(E=400.0, rho=1.0),
-        ParticleShape(pos.astype(np.float64), np.full(len(pos), (0.5 * dx) ** 3)),
-    )
-    dom = Domain(origin=np.zeros(3), dx=dx, shape=(n_grid,) * 3)
-    sim = MPMSimulator([obj], gravity=(0, -9.8, 0), dtype=np.float32, domain=dom, duration=1.0)
-    sim.plan()
-    return sim
+    """Taichi mpm3d's workload (../shared/anchors/taichi_mpm3d.py)."""
+    return mpm3d_workload("anchor", n_grid)
 
 
 def test_jfluid_fast_path_matches_the_general_kernels_and_taichi():
