@@ -25,20 +25,6 @@ from nodes import runs
 from solvers.errors import SimulationError
 
 
-def mpm_stable_dt(sim) -> float:
-    """The MPM substep bound of the current state: min(wave bound, CFL bound)."""
-    if hasattr(sim, "stable_dt"):
-        return float(sim.stable_dt())
-    from solvers.mpm import kernels as K
-
-    p, d = sim.preset, sim.domain
-    dt = p.wave_cfl * d.dx / math.sqrt(K.max_wave_speed2(sim.Jp, sim.mat, sim.mp))
-    vmax = float(np.sqrt((sim.v.astype(np.float64) ** 2).sum(axis=1).max()))
-    if vmax > 0:
-        dt = min(dt, p.cfl * d.dx / vmax)
-    return dt
-
-
 def run_lockstep(world, sim, colliders, field_idx, rigid_names, mpm_names, n_frames: int, fps: int):
     """Advance rigid + MPM together; returns (rigid Run, MPM Run, PoseTrack of the bodies)."""
     from cp4d_graph.scene.geometry import rotation_matrix
@@ -81,7 +67,7 @@ def run_lockstep(world, sim, colliders, field_idx, rigid_names, mpm_names, n_fra
         max_cfl = 0.0
         pen = 0.0
         while remaining > 1e-12 * frame_dt:
-            dt = min(mpm_stable_dt(sim), world.choose_substep(frame_dt), remaining)
+            dt = min(sim.stable_dt(), world.choose_substep(frame_dt), remaining)
             n_left = math.ceil(remaining / dt - 1e-9)
             dt = remaining / n_left  # no sliver substep at the end of the frame
             if n_sub >= budget:
