@@ -99,14 +99,18 @@ def _sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _manifest_of(group: Path) -> dict[str, list]:
-    files = {}
+def _artifact_files(group: Path):
+    """(relative path, path) of every file of an artifact, the manifest excluded."""
     for dirpath, _dirs, names in os.walk(group):
         for name in names:
             p = Path(dirpath) / name
             rel = p.relative_to(group).as_posix()
             if rel != MANIFEST:
-                files[rel] = [p.stat().st_size, _sha256_file(p)]
+                yield rel, p
+
+
+def _manifest_of(group: Path) -> dict[str, list]:
+    files = {rel: [p.stat().st_size, _sha256_file(p)] for rel, p in _artifact_files(group)}
     return dict(sorted(files.items()))
 
 
@@ -299,15 +303,7 @@ class ArtifactStore:
 
     def _sizes(self, node: str, key: str) -> dict[str, int]:
         """``{relative path: size}`` of the artifact's files, manifest excluded."""
-        group = self.path(node, key)
-        found = {}
-        for dirpath, _d, names in os.walk(group):
-            for name in names:
-                p = Path(dirpath) / name
-                rel = p.relative_to(group).as_posix()
-                if rel != MANIFEST:
-                    found[rel] = p.stat().st_size
-        return found
+        return {rel: p.stat().st_size for rel, p in _artifact_files(self.path(node, key))}
 
     def _digest(self, node: str, key: str, rel: str) -> str:
         return _sha256_file(self.path(node, key) / rel)
