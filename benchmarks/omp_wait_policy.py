@@ -9,8 +9,9 @@ the MPM anchor workload (benchmarks/mpm_speed.py: Taichi mpm3d at 64^3, 32,768 p
 
 Policies (libgomp, which Numba's ``omp`` threading layer uses here):
   passive     OMP_WAIT_POLICY=PASSIVE: a thread that waits at a barrier sleeps at once.
-  spin-10k    GOMP_SPINCOUNT=10000: spins about 0.1 ms, then sleeps.
-  default     neither set (libgomp spins about 3 ms, then sleeps).
+  spin-N      GOMP_SPINCOUNT=N (3k, 10k, 30k): spins N rounds (about N / 100 us), then sleeps.
+  default     libgomp's own default, GOMP_SPINCOUNT=300000 (about 3 ms), set explicitly so
+              that cp4d's passive default stays away.
   active      OMP_WAIT_POLICY=ACTIVE: spins until the work arrives.
 
 Run:  python benchmarks/omp_wait_policy.py [--steps 300] [--reps 3] [--hogs 2]

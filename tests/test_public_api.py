@@ -63,6 +63,6 @@ def test_the_cli_sets_the_policy_before_any_solver_or_numba_import():
     code = (
         "import sys; from cp4d_graph import cli; "
         "assert 'numba' not in sys.modules and 'torch' not in sys.modules; "
-        "cli.main(['status', '--store', sys.argv[0] + '.none'])"
+        "cli.main(['status', '--store', '/nonexistent/x.none'])"
     )
-    assert _wait_policy_after(code.replace("sys.argv[0]", "'/nonexistent/x'")) == "PASSIVE"
+    assert _wait_policy_after(code) == "PASSIVE"
