@@ -263,3 +263,17 @@ def test_jfluid_fast_path_matches_the_general_kernels_and_taichi():
     assert float(sim.x[:, 1].astype(np.float64).mean()) == pytest.approx(0.525902, abs=2e-6)
     speed = np.linalg.norm(sim.v.astype(np.float64), axis=1).mean()
     assert float(speed) == pytest.approx(0.97999, abs=2e-5)
+
+
+def test_mpm3d_workloads_are_the_stated_scenes():
+    with pytest.raises(ValueError, match="workload='sand'"):
+        mpm3d_workload("sand", 16)
+    jelly, bounce = mpm3d_workload("jelly", 16), mpm3d_workload("bounce", 16)
+    assert len(jelly.x) == len(bounce.x) == 8**3 and jelly.x.dtype == np.float32
+    assert np.allclose(bounce.v, (0, -2, 0)) and not np.any(jelly.v)
+    # bounce: thrown at 2 m/s, it reaches its slip floor at y = 0.4 (after ~0.025 s) and is
+    # stopped by it, not by the domain's bottom layer
+    for _ in range(300):
+        bounce.substep(2e-4)
+    assert bounce.x[:, 1].min() > 0.4 - 0.5 / 16  # free, its bottom would be at 0.31
+    assert bounce.v[:, 1].mean() > -2.0  # slowed from its 2 m/s (free fall: -2.59 m/s)
