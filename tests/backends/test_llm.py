@@ -183,6 +183,10 @@ def _handler(script: Script):
             except (BrokenPipeError, ConnectionResetError):
                 pass  # the client gave up (timeout test)
 
+        def do_GET(self):  # noqa: N802 - what a followed 302 would turn the POST into
+            script.next({"path": self.path, "headers": dict(self.headers.items()), "body": None})
+            self._send(405, b'{"error": "POST only"}')
+
     return Handler
 
 
@@ -415,6 +419,30 @@ def test_connection_refused_names_the_url_and_the_fix():
     assert "llama-server" in msg and "base_url" in msg
 
 
+@pytest.mark.parametrize("code", [302, 307])
+def test_redirect_is_not_followed(serve, monkeypatch, code):
+    key = "sk-redirect-" + uuid.uuid4().hex
+    monkeypatch.setenv("CP4D_LLM_API_KEY", key)
+    elsewhere, other = serve([json.dumps(SPLIT_ANSWER)])
+    loc = (("Location", other + "/chat/completions"),)
+    _, url = serve([("status", code, "", loc)])
+    with pytest.raises(LLMConnectionError, match=f"HTTP {code}.*\n.*redirect"):
+        planner(url).split(PROMPT)
+    assert elsewhere.requests == []  # the key never went to the other server
+
+
+def test_loopback_server_bypasses_an_environment_proxy(serve, monkeypatch):
+    proxy, proxy_url = serve([json.dumps(SPLIT_ANSWER)])
+    script, url = serve([json.dumps(SPLIT_ANSWER)])
+    root = proxy_url.removesuffix("/v1")
+    for var in ("http_proxy", "HTTP_PROXY", "https_proxy", "HTTPS_PROXY"):
+        monkeypatch.setenv(var, root)
+    for var in ("no_proxy", "NO_PROXY"):
+        monkeypatch.delenv(var, raising=False)
+    planner(url).split(PROMPT)
+    assert len(script.requests) == 1 and proxy.requests == []
+
+
 @pytest.mark.parametrize(
     "code, body, fix",
     [
@@ -435,17 +463,6 @@ def test_not_an_openai_server(serve):
     _, url = serve([("raw", b'{"result": "ok"}')])
     with pytest.raises(LLMConnectionError, match="chat-completions format"):
         planner(url).split(PROMPT)
-
-
-def test_redirect_is_not_followed(serve, monkeypatch):
-    key = "sk-redirect-" + uuid.uuid4().hex
-    monkeypatch.setenv("CP4D_LLM_API_KEY", key)
-    elsewhere, other = serve([json.dumps(SPLIT_ANSWER)])
-    loc = (("Location", other + "/chat/completions"),)
-    _, url = serve([("status", 307, "", loc)])
-    with pytest.raises(LLMConnectionError, match="HTTP 307.*\n.*redirect"):
-        planner(url).split(PROMPT)
-    assert elsewhere.requests == []  # the key never went to the other server
 
 
 # --- the key -----------------------------------------------------------------------------
