@@ -112,6 +112,14 @@ class LLMAnswerError(LLMError, ValueError):
         self.raw = raw
         self.attempts = attempts
 
+    def __reduce__(self):  # keyword-only fields: pickle (Dask workers) must pass them back
+        fields = {k: getattr(self, k) for k in ("template", "error", "raw", "attempts")}
+        return (_rebuild_answer_error, (str(self), fields))
+
+
+def _rebuild_answer_error(message: str, fields: dict) -> LLMAnswerError:
+    return LLMAnswerError(message, **fields)
+
 
 class LLMConnectionError(LLMError, ConnectionError):
     """The server could not be reached, timed out, failed (HTTP error) or does not speak
@@ -359,16 +367,38 @@ def validate_split(data: Any) -> dict:
     return {"T_b": data["T_b"].strip(), "T_f": data["T_f"].strip(), "objects": objs}
 
 
+_ALIASES = {
+    "st_venant_kirchhoff": "stvk",
+    "stvk_hencky": "stvk",
+    "corotated": "fixed_corotated",
+    "neohookean": "neo_hookean",
+    "drucker_prager_sand": "drucker_prager",
+}
+
+
+def _token(v: Any) -> Any:
+    """A kind or model name as a token: "Neo-Hookean" -> "neo_hookean", "St. Venant-
+    Kirchhoff" -> "stvk" (the same answer in other spelling; the enum check then runs on
+    the token)."""
+    if not isinstance(v, str):
+        return v
+    t = re.sub(r"[^a-z0-9]+", "_", v.lower()).strip("_")
+    return _ALIASES.get(t, t)
+
+
 def _by_name(entries: list[dict], names: Sequence[str], where: str) -> list[tuple[int, dict]]:
-    """(index in the answer, entry) reordered to ``names``; each name exactly once."""
-    got = [e["name"].strip() for e in entries]
-    if sorted(got) != sorted(names):
+    """(index in the answer, entry) reordered to ``names``; each name exactly once (case
+    and surrounding spaces aside, unless two names differ only in case)."""
+    fold = len({n.casefold() for n in names}) == len(names)
+    norm = (lambda n: n.strip().casefold()) if fold else (lambda n: n.strip())
+    got = [norm(e["name"]) for e in entries]
+    if sorted(got) != sorted(norm(n) for n in names):
         raise SchemaError(
-            f"$.{where}: names {got} do not match the objects asked for {list(names)}: give "
-            "exactly one entry per object, with its name exactly as given"
+            f"$.{where}: names {[e['name'] for e in entries]} do not match the objects asked "
+            f"for {list(names)}: give exactly one entry per object, with its name exactly as given"
         )
     index = {n: i for i, n in enumerate(got)}
-    return [(index[n], entries[index[n]]) for n in names]
+    return [(index[norm(n)], entries[index[norm(n)]]) for n in names]
 
 
 def validate_materials(data: Any, names: Sequence[str]) -> list[dict]:
@@ -377,6 +407,15 @@ def validate_materials(data: Any, names: Sequence[str]) -> list[dict]:
     reason}`` with floats (None where the kind does not need a value and none was given).
     Raises ``SchemaError``.
     """
+    if isinstance(data, dict) and isinstance(data.get("materials"), list):
+        tokens = ("kind", "model")
+        data = {
+            **data,
+            "materials": [
+                {**m, **{k: _token(m[k]) for k in tokens if k in m}} if isinstance(m, dict) else m
+                for m in data["materials"]
+            ],
+        }
     check_schema(data, MATERIALS_SCHEMA)
     out = []
     for name, (j, m) in zip(names, _by_name(data["materials"], names, "materials")):

@@ -639,6 +639,33 @@ def test_validate_materials_rejects(change, message):
     assert message in str(info.value)
 
 
+def test_validate_materials_accepts_other_spellings_of_the_same_answer():
+    steel = {**STEEL, "name": " Ball ", "kind": "Rigid"}
+    jelly = {**JELLY, "name": "CUBE", "kind": "ELASTIC", "model": "St. Venant-Kirchhoff"}
+    ball, cube = validate_materials({"materials": [jelly, steel]}, ["ball", "cube"])
+    assert (ball["name"], ball["kind"]) == ("ball", "rigid")
+    assert (cube["name"], cube["kind"], cube["model"]) == ("cube", "elastic", "stvk")
+    neo = {**JELLY, "model": "Neo-Hookean"}
+    assert validate_materials({"materials": [STEEL, neo]}, ["ball", "cube"])[1]["model"] == (
+        "neo_hookean"
+    )
+    # Names that differ only in case must then match exactly.
+    two = [{**STEEL, "name": "Ball"}, {**STEEL, "name": "Ball"}]
+    with pytest.raises(SchemaError, match="do not match"):
+        validate_materials({"materials": two}, ["Ball", "ball"])
+
+
+def test_errors_survive_pickling():
+    # Dask ships a task's exception from a worker process back to the client.
+    import pickle
+
+    a = LLMAnswerError("msg", template="forces", error="bad", raw="{", attempts=2)
+    b = pickle.loads(pickle.dumps(a))
+    assert (str(b), b.template, b.error, b.raw, b.attempts) == ("msg", "forces", "bad", "{", 2)
+    c = pickle.loads(pickle.dumps(LLMConnectionError("cannot reach http://h/v1")))
+    assert isinstance(c, LLMConnectionError) and str(c) == "cannot reach http://h/v1"
+
+
 def test_validate_split_rules():
     ok = validate_split(copy.deepcopy(SPLIT_ANSWER))
     assert ok["objects"][0]["relation"]["target"] == "cube"
