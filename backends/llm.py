@@ -630,6 +630,7 @@ DEFAULT_KEY_ENV = "CP4D_LLM_API_KEY"
 _RESPONSE_FORMATS = ("json_object", "json_schema", None)
 _MIN_SECRET = 8  # shorter "keys" (Ollama's customary "ollama") are not scrubbed from text
 _SHOWN = 1500  # characters of a raw answer shown in an error
+_MAX_BODY = 8 * 1024 * 1024  # bytes: a plan's answer is a few kB; more is not an answer
 
 
 def _scrub(text: str, key: str | None) -> str:
@@ -716,6 +717,9 @@ class OpenAIChatPlanner:
 
     def __post_init__(self) -> None:
         _check_settings(self)
+        # 0 and 0.0 are one setting: one cache key (identity() is hashed as JSON).
+        for f in ("timeout_s", "temperature"):
+            object.__setattr__(self, f, float(getattr(self, f)))
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> OpenAIChatPlanner:
@@ -730,8 +734,10 @@ class OpenAIChatPlanner:
         unknown = sorted(set(settings) - set(_SETTINGS))
         if unknown:
             hint = ""
-            if any("key" in k.lower() and k != "api_key_env" for k in unknown):
-                hint = f"; never write a key in a scene file: export {DEFAULT_KEY_ENV} instead"
+            secretish = ("key", "token", "secret", "password")
+            if any(w in k.lower() for k in unknown for w in secretish):
+                var = settings.get("api_key_env", DEFAULT_KEY_ENV)
+                hint = f"; never write a key in a scene file: export {var} instead"
             raise LLMSettingsError(
                 f"backends.llm: unknown field(s) {', '.join(unknown)} "
                 f"(allowed: {', '.join(_SETTINGS)}){hint}"
@@ -861,7 +867,7 @@ class OpenAIChatPlanner:
         start = "start it (llama-server --port 8080, vllm serve --port 8000, ollama serve) or set backends.llm.base_url"
         try:
             with _opener(self.base_url).open(req, timeout=self.timeout_s) as resp:
-                raw_body = resp.read()
+                raw_body = resp.read(_MAX_BODY + 1)
         except urllib.error.HTTPError as exc:
             detail = _scrub(_read_error_body(exc), key)
             raise LLMConnectionError(
@@ -888,6 +894,11 @@ class OpenAIChatPlanner:
                 f"{where} broke off the answer: {type(exc).__name__}: {_scrub(str(exc), key)}\n"
                 "fix: check the server's log (out of memory? context too small?)"
             ) from None
+        if len(raw_body) > _MAX_BODY:
+            raise LLMConnectionError(
+                f"{where} sent more than {_MAX_BODY} bytes for one answer\n"
+                "fix: check base_url points at a chat-completions API; set max_tokens"
+            )
         text = _scrub(raw_body.decode("utf-8", "replace"), key)
         try:
             data = json.loads(text)

@@ -419,6 +419,12 @@ def test_connection_refused_names_the_url_and_the_fix():
     assert "llama-server" in msg and "base_url" in msg
 
 
+def test_an_endless_answer_is_cut_off(serve):
+    _, url = serve([("raw", b" " * (llm._MAX_BODY + 10))])
+    with pytest.raises(LLMConnectionError, match="more than 8388608 bytes"):
+        planner(url).split(PROMPT)
+
+
 @pytest.mark.parametrize("code", [302, 307])
 def test_redirect_is_not_followed(serve, monkeypatch, code):
     key = "sk-redirect-" + uuid.uuid4().hex
@@ -548,6 +554,10 @@ def test_identity_is_the_cache_key_of_what_decides_answers(monkeypatch):
     base = {"base_url": "http://127.0.0.1:8080/v1", "model": "m"}
     ident = OpenAIChatPlanner.from_settings(base).identity()
     assert ident == OpenAIChatPlanner.from_settings(dict(base)).identity()
+    as_json = json.dumps(ident, sort_keys=True)
+    for t in (0, 0.0):  # one setting, one key: the JSON the key is hashed from is the same
+        p = OpenAIChatPlanner.from_settings({**base, "temperature": t})
+        assert json.dumps(p.identity(), sort_keys=True) == as_json
     assert json.loads(json.dumps(ident)) == ident
     assert ident["name"] == "openai" and ident["base_url"] == base["base_url"]
     assert (ident["temperature"], ident["seed"]) == (0.0, 0)
@@ -555,7 +565,8 @@ def test_identity_is_the_cache_key_of_what_decides_answers(monkeypatch):
     for change in ({"model": "n"}, {"seed": 1}, {"temperature": 0.7},
                    {"base_url": "http://127.0.0.1:8000/v1"}, {"response_format": None}):  # fmt: skip
         assert OpenAIChatPlanner.from_settings({**base, **change}).identity() != ident, change
-    for same in ({"timeout_s": 3}, {"max_retries": 0}, {"api_key_env": "OTHER"}):
+    for same in ({"timeout_s": 3}, {"max_retries": 0}, {"api_key_env": "OTHER"},
+                 {"temperature": 0.0}, {"temperature": 0}):  # fmt: skip
         assert OpenAIChatPlanner.from_settings({**base, **same}).identity() == ident, same
     # Editing a template, or a schema it sends, changes that template's version only.
     monkeypatch.setitem(llm.TEMPLATES, "split", llm.SPLIT_TEMPLATE + "Be brief.\n")
@@ -575,6 +586,7 @@ def test_identity_is_the_cache_key_of_what_decides_answers(monkeypatch):
         ({"base_url": "http://u:hunter2pass@h/v1", "model": "m"}, "no user, password"),
         ({"base_url": "http://h/v1?key=abc", "model": "m"}, "no user, password, query"),
         ({"base_url": "http://h/v1", "model": "m", "api_key": "x"}, "export CP4D_LLM_API_KEY"),
+        ({"base_url": "http://h/v1", "model": "m", "token": "x", "api_key_env": "K"}, "export K"),
         ({"base_url": "http://h/v1", "model": "m", "timeout_s": 0}, "timeout_s: must be"),
         ({"base_url": "http://h/v1", "model": "m", "seed": 1.5}, "seed: must be an integer"),
         ({"base_url": "http://h/v1", "model": "m", "max_retries": -1}, "max_retries"),
