@@ -24,7 +24,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried; rigid bounds about the body COM
+VERSION = "3"  # 3: refine's dGamma added to P; 2: SH carried; rigid bounds about the body COM
 
 
 def object_bounds(
@@ -66,12 +66,20 @@ def object_bounds(
         "background": "background",
         "settings": "settings.background",
     },
-    inputs={"lift": "lift", "simulate": "simulate"},
+    inputs={"lift": "lift", "simulate": "simulate", "refine": "refine"},
 )
-def compose(ctx, lift, simulate, *, objects, similarity, look, background, settings) -> xr.Dataset:
-    """Background Gaussians in the world and the per-object similarity transforms."""
+def compose(
+    ctx, lift, simulate, refine=None, *, objects, similarity, look, background, settings
+) -> xr.Dataset:
+    """Background Gaussians in the world and the per-object similarity transforms.
+
+    refine's dGamma (phantom-contact offsets, nodes/refine/contact.py) adds to P: it moves
+    an object's rendered Gaussians, not its simulated trajectory."""
+    from nodes.refine import dGamma_of
+
     S = np.array([similarity[n]["scale"] for n in objects], dtype=float)
     P = np.array([similarity[n]["translation"] for n in objects], dtype=float)
+    P = P + dGamma_of(refine, objects)
     c0 = _first_finite(simulate["com"].values)
     lo, hi = object_bounds(simulate, lift, objects)
     # Bounds after the similarity.

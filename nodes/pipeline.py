@@ -1,4 +1,4 @@
-"""The cp4d scene spine as the engine's pipeline: lift -> simulate -> compose -> render -> metrics.
+"""The cp4d scene spine as the engine's pipeline: lift -> refine -> simulate -> compose -> render -> metrics.
 
 Select it with ``cp4d --pipeline nodes.pipeline:PIPELINE`` or ``CP4D_PIPELINE``; it is the
 project's default once ``cp4d_graph/defaults.py`` names it.
@@ -11,14 +11,15 @@ from cp4d_graph.scene.params import engine_scene
 from nodes.compose import compose
 from nodes.lift import lift
 from nodes.metrics import metrics
+from nodes.refine import refine
 from nodes.render import render_node
 from nodes.simulate import simulate
 
 PIPELINE = Pipeline(
     "cp4d",
-    [lift, simulate, compose, render_node, metrics],
+    [lift, refine, simulate, compose, render_node, metrics],
     load_scene=engine_scene,
-    doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
+    doc="scene file -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics",
 )
 
 

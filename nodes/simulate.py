@@ -33,7 +33,7 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: body_com_offset; scene position = model origin, hull splat bodies
+VERSION = "3"  # 3: runs refine's Theta; 2: body_com_offset; scene position = model origin
 
 
 def _n_frames(time: dict) -> int:
@@ -83,11 +83,12 @@ def _with_moving_bodies(base, rigid_names, geometry, initial, materials):
         "rigid": "settings.rigid",
         "seed": "seed",
     },
-    inputs={"lift": "lift"},
+    inputs={"lift": "lift", "refine": "refine"},
 )
 def simulate(
     ctx,
     lift,
+    refine=None,
     *,
     objects,
     time,
@@ -102,7 +103,13 @@ def simulate(
     rigid,
     seed,
 ):
-    """Run the solvers the scene needs; return the trajectories (see module docstring)."""
+    """Run the solvers the scene needs; return the trajectories (see module docstring).
+
+    ``refine`` (Stage II, nodes/refine) supplies the refined Theta; without it (or with
+    nothing refined) the scene's materials run as given."""
+    from nodes.refine import refined_materials
+
+    materials = refined_materials(materials, refine)
     t_start = _time.perf_counter()
     n_frames, fps = _n_frames(time), int(time["fps"])
     by = {

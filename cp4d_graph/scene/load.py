@@ -219,8 +219,91 @@ def _show(v: Any) -> str:
 
 _TOP = (
     "name", "description", "duration", "fps", "gravity", "preset", "seed", "ground",
-    "background", "objects", "cameras", "outputs", "settings",
+    "background", "objects", "cameras", "outputs", "settings", "refine",
 )  # fmt: skip
+_GUIDANCE = ("none", "video-match", "sds-video")
+_DGAMMA = ("none", "geometric", "sds")
+
+
+def _refine(c: _Checker, v: Any, path: tuple, base: Path, names: list[str], materials: dict):
+    """``refine: {guidance, theta, objects, dGamma}`` (Stage II refinement, nodes/refine) as
+    the JSON the ``refine`` node reads; file and weights contents enter as sha256."""
+    d = c.mapping(v, path, ("guidance", "theta", "objects", "dGamma"))
+    if d is None:
+        return None
+    out: dict[str, Any] = {}
+    gp = path + ("guidance",)
+    g = c.mapping(d.get("guidance", {"name": "none"}), gp,
+                  ("name", "target", "loss", "path", "guidance_scale", "zeta_range"), ("name",))  # fmt: skip
+    if g is not None:
+        name = c.choice(g, "name", gp, _GUIDANCE)
+        gd: dict[str, Any] = {"name": name}
+        if name == "video-match":
+            t = c.asset(g, "target", gp, base)
+            gd["loss"] = c.choice(g, "loss", gp, ("pixels", "silhouette"), "pixels")
+            if t is not None:
+                gd["target"] = t
+                gd["target_sha256"] = SH.file_sha256(t)
+        elif name == "sds-video":
+            pv = c.string(g, "path", gp)
+            if pv is not None:
+                pd = Path(pv).expanduser()
+                pd = pd if pd.is_absolute() else base / pd
+                if not pd.is_dir():
+                    c.error(
+                        gp + ("path",),
+                        f"weights directory not found: {pv!r} (looked for {pd}); give a saved diffusers text-to-video pipeline",
+                    )
+                else:
+                    from backends.guidance import weights_digest
+
+                    gd["path"] = str(pd)
+                    gd["weights_sha256"] = weights_digest(pd)
+            gd["guidance_scale"] = c.number(g, "guidance_scale", gp, 7.5, gt=0)
+            zr = c.vector(g, "zeta_range", gp, 2, (0.02, 0.98), lo=0.0, hi=1.0)
+            if zr is not None and not zr[0] < zr[1]:
+                c.error(gp + ("zeta_range",), f"must be [lo, hi] with lo < hi (got {list(zr)})")
+            gd["zeta_range"] = list(zr) if zr else [0.02, 0.98]
+        out["guidance"] = gd
+    from nodes.refine.theta import FIELDS
+
+    th = d.get("theta", True)
+    tp = path + ("theta",)
+    if isinstance(th, bool):
+        out["theta"] = th
+    elif isinstance(th, list) and all(isinstance(f, str) for f in th):
+        bad = [f for f in th if f not in FIELDS]
+        if bad:
+            c.error(tp, f"cannot refine {bad}; refinable fields: {', '.join(FIELDS)}")
+        out["theta"] = list(th)
+    elif isinstance(th, dict):
+        for o, fs in th.items():
+            if o not in names:
+                c.error(tp + (o,), f"unknown object {o!r}; objects: {', '.join(names)}")
+            elif not (
+                isinstance(fs, list) and all(f in FIELDS and f in materials.get(o, {}) for f in fs)
+            ):
+                c.error(
+                    tp + (o,),
+                    f"must list fields of {o!r}'s material among {', '.join(k for k in FIELDS if k in materials.get(o, {}))} (got {_show(fs)})",
+                )
+        out["theta"] = {o: list(fs) for o, fs in th.items()}
+    else:
+        c.error(
+            tp,
+            f"must be true, false, a list of fields or a mapping object -> fields (got {_show(th)})",
+        )
+    if "objects" in d:
+        ob = d["objects"]
+        if not (isinstance(ob, list) and all(o in names for o in ob)):
+            c.error(
+                path + ("objects",),
+                f"must list object names among {', '.join(names)} (got {_show(ob)})",
+            )
+        else:
+            out["objects"] = list(ob)
+    out["dGamma"] = c.choice(d, "dGamma", path, _DGAMMA, "none")
+    return out
 
 
 def _shape(c: _Checker, v: Any, path: tuple, base: Path):
@@ -682,6 +765,12 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
                 video=c.choice(od, "video", op, ("mp4", "gif"), "mp4") or "mp4",
             )
     overrides = _settings(c, top["settings"], ("settings",)) if "settings" in top else {}
+    refine = None
+    if top.get("refine") is not None and all(o is not None for o in objects):
+        from cp4d_graph.scene.params import _material
+
+        refine = _refine(c, top["refine"], ("refine",), base, [o.name for o in objects],
+                         {o.name: _material(o.material) for o in objects})  # fmt: skip
     if not c.issues and all(o is not None for o in objects):
         from cp4d_graph.scene.geometry import check_initial_overlaps
 
@@ -713,6 +802,7 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
         seed=seed,
         file=None if marked.file == "<string>" else marked.file,
         description=description,
+        refine=refine,
     )
 
 

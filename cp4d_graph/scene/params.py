@@ -16,6 +16,7 @@ path                      content                                     read by
 ``materials.<obj>``       kind and constants (E, nu, density...)      simulate
 ``ground.collider``       height, friction, restitution               simulate
 ``settings.mpm|pbd|rigid``  solver settings                           simulate
+``refine``                Stage II refinement settings                refine
 ``similarity.<obj>``      compose's S and P                           compose
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
@@ -112,6 +113,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
         },
         "outputs": asdict(scene.outputs),
         "settings": scene.settings,
+        "refine": scene.refine,
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
     }
 

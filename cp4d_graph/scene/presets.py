@@ -24,6 +24,12 @@ rigid
 render
   ``resolution_scale``: factor on every camera's width and height.
   ``frame_stride``: render every n-th simulated frame in the reference video.
+refine (set by the *simulate* preset: Stage II refinement, nodes/refine)
+  ``iterations``: Adam iterations on Theta (the paper: 5 epochs).  ``frames``: guidance
+  video frames.  ``resolution``: its longer side [px].  ``fd_step``: central-difference
+  step in u (log E ...).  ``lr``: Adam step in u.  ``rtol``: stop on relative loss change.
+  ``position_iterations``: Adam iterations on dGamma for ``dGamma: sds`` (the paper: 100).
+  ``fd_step_position`` [m], ``lr_position`` [m].
 background (set by the *simulate* preset: the background is built by ``compose``, and a
 render-preset change must recompute only ``render``)
   ``ground_gaussians_per_axis``: ground-plane Gaussians per side.  ``sky_gaussians``.
@@ -35,7 +41,7 @@ import copy
 from typing import Any
 
 PRESET_NAMES = ("draft", "standard", "high")
-SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background")
+SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background", "refine")
 # Which part of `preset:` sets each section.
 SECTION_PRESET = {
     "lift": "simulate",
@@ -44,6 +50,7 @@ SECTION_PRESET = {
     "rigid": "simulate",
     "render": "render",
     "background": "simulate",
+    "refine": "simulate",
 }
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
@@ -56,6 +63,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 16, "iterations": 8},
         "render": {"resolution_scale": 0.5, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 48, "sky_gaussians": 600},
+        "refine": {"iterations": 8, "frames": 8, "resolution": 48, "fd_step": 0.05, "lr": 0.15,
+                   "rtol": 1e-3, "position_iterations": 20, "fd_step_position": 0.004,
+                   "lr_position": 0.004},
     },
     "standard": {
         "lift": {"gaussians_per_object": 6000},
@@ -64,6 +74,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 16, "iterations": 12},
         "render": {"resolution_scale": 1.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 96, "sky_gaussians": 2000},
+        "refine": {"iterations": 20, "frames": 16, "resolution": 64, "fd_step": 0.03, "lr": 0.1,
+                   "rtol": 1e-4, "position_iterations": 100, "fd_step_position": 0.002,
+                   "lr_position": 0.002},
     },
     "high": {
         "lift": {"gaussians_per_object": 20000},
@@ -72,6 +85,9 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 32, "iterations": 20},
         "render": {"resolution_scale": 2.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 192, "sky_gaussians": 5000},
+        "refine": {"iterations": 40, "frames": 24, "resolution": 96, "fd_step": 0.02, "lr": 0.05,
+                   "rtol": 1e-5, "position_iterations": 100, "fd_step_position": 0.001,
+                   "lr_position": 0.001},
     },
 }  # fmt: skip
 

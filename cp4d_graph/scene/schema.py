@@ -255,6 +255,7 @@ class Scene:
     seed: int = 0
     file: str | None = None
     description: str = ""
+    refine: dict[str, Any] | None = None  # Stage II refinement settings (nodes/refine)
 
     @property
     def n_frames(self) -> int:
