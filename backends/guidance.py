@@ -122,11 +122,17 @@ def resample_clip(a: np.ndarray, T: int, H: int, W: int) -> np.ndarray:
 
 @dataclass
 class VideoMatch:
-    """L = mean over frames and pixels of (V - V*)^2 (pixels) or (alpha - alpha*)^2."""
+    """L = sum over blur scales s of mean((G_s * (X - X*))^2), X the video (``pixels``) or
+    its alpha (``silhouette``), G_s a Gaussian blur of std s * (the longer image side).
+
+    The blurred scales widen the basin: an object that moved a few pixels from where the
+    target has it still overlaps the target when blurred, so the gradient points towards
+    it (pixel L2 alone is flat, or misleading, once the two no longer overlap)."""
 
     target: np.ndarray
     loss: str = "pixels"
     source: str = ""  # the target's content hash (for identity)
+    scales: tuple[float, ...] = (0.0, 0.03, 0.06, 0.12)
     name: str = "video-match"
 
     def __post_init__(self) -> None:
@@ -136,9 +142,17 @@ class VideoMatch:
             )
 
     @classmethod
-    def from_file(cls, path: str | Path, loss: str = "pixels") -> VideoMatch:
+    def from_file(cls, path: str | Path, loss: str = "pixels", **kw: Any) -> VideoMatch:
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest() if Path(path).is_file() else ""
-        return cls(load_clip(path), loss, digest)
+        return cls(load_clip(path), loss, digest, **kw)
+
+    def _blur(self, x: np.ndarray, s: float) -> np.ndarray:
+        if s <= 0:
+            return x
+        from scipy.ndimage import gaussian_filter
+
+        sig = s * max(x.shape[1], x.shape[2])
+        return gaussian_filter(x, sigma=(0, sig, sig) + (0,) * (x.ndim - 3), mode="constant")
 
     def loss_and_grad(self, video, alpha, *, prompt: str = "", seed: int = 0):
         if self.loss == "silhouette":
@@ -151,9 +165,14 @@ class VideoMatch:
                 raise ConfigError(
                     "video-match: a silhouette target (T, H, W) needs loss: silhouette"
                 )
-        tgt = resample_clip(tgt, *x.shape[:3])
-        r = x - tgt
-        return float(np.mean(r * r)), 2.0 * r / r.size
+        r = x - resample_clip(tgt, *x.shape[:3])
+        loss, grad = 0.0, np.zeros_like(r)
+        for s in self.scales:
+            b = self._blur(r, s)
+            loss += float(np.mean(b * b))
+            # Zero-padded Gaussian blur is a symmetric linear map: its own adjoint.
+            grad += self._blur(2.0 * b / b.size, s)
+        return loss, grad
 
     @property
     def signal(self) -> str:
@@ -162,7 +181,12 @@ class VideoMatch:
 
     def identity(self) -> dict[str, Any]:
         h = self.source or hashlib.sha256(np.ascontiguousarray(self.target).tobytes()).hexdigest()
-        return {"name": self.name, "loss": self.loss, "target_sha256": h}
+        return {
+            "name": self.name,
+            "loss": self.loss,
+            "target_sha256": h,
+            "scales": list(self.scales),
+        }
 
 
 # --------------------------------------------------------------------------- sds-video

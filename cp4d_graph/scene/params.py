@@ -49,6 +49,18 @@ def _material(m) -> dict[str, Any]:
     return d
 
 
+def _refine(scene: S.Scene) -> dict[str, Any] | None:
+    """Refinement settings; with active guidance they carry the reference camera the
+    guidance videos are rendered from (so without guidance a camera edit never touches
+    ``refine``)."""
+    if scene.refine is None:
+        return None
+    out = dict(scene.refine)
+    if (out.get("guidance") or {}).get("name", "none") != "none":
+        out["camera"] = asdict(scene.cameras.reference)
+    return out
+
+
 def scene_params(scene: S.Scene) -> dict[str, Any]:
     """The engine parameter mapping of a validated scene (JSON-like values only)."""
     names = [o.name for o in scene.objects]
@@ -113,7 +125,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
         },
         "outputs": asdict(scene.outputs),
         "settings": scene.settings,
-        "refine": scene.refine,
+        "refine": _refine(scene),
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
     }
 

@@ -73,14 +73,13 @@ def dGamma_of(refine, objects) -> np.ndarray:
         "pbd": "settings.pbd",
         "rigid": "settings.rigid",
         "seed": "seed",
-        "reference": "cameras.reference",
         "config": param("refine", default=None),
         "budget": "settings.refine",
         "prompt": param("plan.T_f", default=""),
     },
     inputs={"lift": "lift"},
 )
-def refine(ctx, lift, *, config, budget, reference, prompt, **sim):
+def refine(ctx, lift, *, config, budget, prompt, **sim):
     """Refined Theta and dGamma with the whole optimisation history (module docstring)."""
     from backends.guidance import get_guidance
 
@@ -99,7 +98,7 @@ def refine(ctx, lift, *, config, budget, reference, prompt, **sim):
     workers = max(1, int(getattr(ctx, "numba_threads", 1)))
     from nodes.refine.video import frame_indices, guidance_camera
 
-    cam = guidance_camera(reference, int(budget["resolution"]))
+    cam = guidance_camera(cfg["camera"], int(budget["resolution"])) if "camera" in cfg else None
     n_frames = int(round(sim["time"]["duration"] * sim["time"]["fps"])) + 1
     frames = frame_indices(n_frames, int(budget["frames"]))
     meta: dict[str, Any] = {"guidance": guidance.identity(), "dGamma_mode": mode}

@@ -15,15 +15,22 @@ def test_video_match_loss_and_gradient_are_exact():
     rng = np.random.default_rng(0)
     tgt = rng.random((3, 8, 8, 3))
     v = rng.random((3, 8, 8, 3))
-    g = VideoMatch(tgt)
+    g = VideoMatch(tgt, scales=(0.0,))
     loss, dL = g.loss_and_grad(v, np.zeros(v.shape[:3]))
     assert loss == pytest.approx(np.mean((v - tgt) ** 2))
+    # With blur scales the gradient stays the loss's exact derivative (checked inside).
+    gb = VideoMatch(tgt, scales=(0.0, 0.1))
+    _, dLb = gb.loss_and_grad(v, None)
+    e = np.zeros_like(v)
+    e[1, 0, 4, 2] = 1e-6
+    num = (gb.loss_and_grad(v + e, None)[0] - gb.loss_and_grad(v - e, None)[0]) / 2e-6
+    assert dLb[1, 0, 4, 2] == pytest.approx(num, rel=1e-5)
     e = np.zeros_like(v)
     e[1, 2, 3, 0] = 1e-6
     lp, _ = g.loss_and_grad(v + e, None)
     lm, _ = g.loss_and_grad(v - e, None)
     assert dL[1, 2, 3, 0] == pytest.approx((lp - lm) / 2e-6, rel=1e-6)
-    sil = VideoMatch(rng.random((3, 8, 8)), loss="silhouette")
+    sil = VideoMatch(rng.random((3, 8, 8)), loss="silhouette", scales=(0.0,))
     assert sil.signal == "alpha"
     a = rng.random((3, 8, 8))
     ls, da = sil.loss_and_grad(v, a)
