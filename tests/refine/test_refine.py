@@ -3,85 +3,21 @@ and the cache recomputes only what a refinement setting changes."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from nodes.refine.validation import BALL, JELLY, target_clip, video_match, write_scene
 from tests.spine.conftest import build_files, errors, executed_stages
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*does not have a Zarr V3 specification")
 
-JELLY = """
-name: {name}
-duration: 0.5
-fps: 30
-preset: draft
-ground: {{height: 0.0, friction: 0.4, restitution: 0.0, texture: checker}}
-objects:
-  - name: jelly
-    shape: {{box: {{extents: [0.2, 0.2, 0.2]}}}}
-    position: [0, 0.2, 0]
-    velocity: [0, -1.5, 0]
-    color: [0.2, 0.8, 0.35]
-    material: {{kind: elastic, E: {E}, nu: 0.3, density: 1000, model: fixed_corotated}}
-cameras:
-  reference: {{position: [0, 0.25, 1.0], look_at: [0, 0.1, 0], fov_deg: 40, width: 64, height: 64}}
-{refine}
-"""
-
-BALL = """
-name: {name}
-duration: 1.2
-fps: 30
-preset: draft
-ground: {{height: 0.0, friction: 0.5, restitution: 0.0, texture: checker}}
-objects:
-  - name: ball
-    shape: {{sphere: {{radius: 0.08}}}}
-    position: [0, 0.6, 0]
-    color: [0.85, 0.15, 0.1]
-    material: {{kind: rigid, density: 1000, restitution: {e}, friction: 0.5}}
-cameras:
-  reference: {{position: [0, 0.4, 2.0], look_at: [0, 0.3, 0], fov_deg: 40, width: 64, height: 64}}
-{refine}
-"""
-
-
-def _write(tmp_path: Path, template: str, name: str, **kw) -> Path:
-    kw.setdefault("refine", "")
-    p = tmp_path / f"{name}.yaml"
-    p.write_text(template.format(name=name, **kw))
-    return p
-
-
-def _target_clip(tmp_path: Path, scene_file: Path, store: Path) -> Path:
-    """The guidance video of a scene at its own (true) parameters, as refine renders it."""
-    from cp4d_graph import open_scene
-    from cp4d_graph.scene import load_scene
-    from nodes.refine.video import frame_indices, guidance_camera, render_clip
-
-    r = build_files([scene_file], store)
-    assert r.ok, errors(r)
-    scene = load_scene(scene_file)
-    arts = open_scene(str(store), scene.name)
-    budget = scene.settings["refine"]
-    from dataclasses import asdict
-
-    cam = guidance_camera(asdict(scene.cameras.reference), int(budget["resolution"]))
-    frames = frame_indices(scene.n_frames, int(budget["frames"]))
-    clip = render_clip(arts["lift"], arts["simulate"], [o.name for o in scene.objects], cam, frames)
-    out = tmp_path / f"{scene.name}_target.npy"
-    np.save(out, clip.rgb)
-    return out
-
 
 def test_video_match_recovers_E_of_an_elastic_drop_from_2x_off(tmp_path):
     store = tmp_path / "store"
-    truth = _write(tmp_path, JELLY, "jelly_true", E="2.0e4")
-    target = _target_clip(tmp_path, truth, store)
-    ref = f"refine: {{guidance: {{name: video-match, target: {target.name}}}, theta: [E]}}"
-    start = _write(tmp_path, JELLY, "jelly_fit", E="4.0e4", refine=ref)
+    truth = write_scene(tmp_path, JELLY, "jelly_true", E="2.0e4")
+    target = target_clip(tmp_path, truth, store)
+    ref = video_match(target, "E")
+    start = write_scene(tmp_path, JELLY, "jelly_fit", E="4.0e4", refine=ref)
     r = build_files([start], store)
     assert r.ok, errors(r)
     from cp4d_graph import open_scene
@@ -102,10 +38,10 @@ def test_video_match_recovers_E_of_an_elastic_drop_from_2x_off(tmp_path):
 
 def test_video_match_recovers_a_rigid_bounce_restitution(tmp_path):
     store = tmp_path / "store"
-    truth = _write(tmp_path, BALL, "ball_true", e="0.6")
-    target = _target_clip(tmp_path, truth, store)
-    ref = f"refine: {{guidance: {{name: video-match, target: {target.name}}}}}"
-    start = _write(tmp_path, BALL, "ball_fit", e="0.85", refine=ref)
+    truth = write_scene(tmp_path, BALL, "ball_true", e="0.6")
+    target = target_clip(tmp_path, truth, store)
+    ref = video_match(target)
+    start = write_scene(tmp_path, BALL, "ball_fit", e="0.85", refine=ref)
     r = build_files([start], store)
     assert r.ok, errors(r)
     from cp4d_graph import open_scene
@@ -125,7 +61,7 @@ def test_dGamma_closes_a_1cm_phantom_contact_gap(tmp_path):
 
     store = tmp_path / "store"
     f = (
-        _write(tmp_path, BALL, "gap", e="0.0")
+        write_scene(tmp_path, BALL, "gap", e="0.0")
         .read_text()
         .replace("position: [0, 0.6, 0]", "position: [0, 0.15, 0]")
     )
@@ -157,17 +93,17 @@ def test_dGamma_closes_a_1cm_phantom_contact_gap(tmp_path):
 
 def test_refine_caches_and_recomputes_on_a_guidance_change(tmp_path):
     store = tmp_path / "store"
-    truth = _write(tmp_path, BALL, "b0", e="0.6")
-    target = _target_clip(tmp_path, truth, store)
+    truth = write_scene(tmp_path, BALL, "b0", e="0.6")
+    target = target_clip(tmp_path, truth, store)
     np.save(tmp_path / "other.npy", np.load(target)[::-1].copy())
     ref = "refine: {{guidance: {{name: video-match, target: {t}}}, dGamma: geometric}}"
-    a = _write(tmp_path, BALL, "b1", e="0.7", refine=ref.format(t=target.name))
+    a = write_scene(tmp_path, BALL, "b1", e="0.7", refine=ref.format(t=target.name))
     r = build_files([a], store)
     assert r.ok, errors(r)
     assert executed_stages(r, "b1") >= {"refine", "simulate", "compose", "render", "metrics"}
     r = build_files([a], store)
     assert r.ok and executed_stages(r, "b1") == set()
-    b = _write(tmp_path, BALL, "b1", e="0.7", refine=ref.format(t="other.npy"))
+    b = write_scene(tmp_path, BALL, "b1", e="0.7", refine=ref.format(t="other.npy"))
     r = build_files([b], store)
     assert r.ok and executed_stages(r, "b1") == {
         "refine",
