@@ -1,5 +1,7 @@
-"""Model backends, one module per role (parse, llm, t2i, edit, segment, depth, guidance).
+"""Model backends: one file per role (parse, llm, t2i, edit, segment, depth, guidance).
 
-Backends take and return plain data, arrays or images and import nothing from the graph;
-each module holds a small registry by name.
+Arrays or images in, arrays or images out; nothing here imports the graph, so a backend
+is added in one file. Each role has an offline default and model-backed classes that load
+from a local path (safetensors or ``torch.load(weights_only=True)``), plus a registry by
+name.
 """

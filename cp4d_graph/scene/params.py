@@ -16,6 +16,7 @@ path                      content                                     read by
 ``materials.<obj>``       kind and constants (E, nu, density...)      simulate
 ``ground.collider``       height, friction, restitution               simulate
 ``settings.mpm|pbd|rigid``  solver settings                           simulate
+``refine``                Stage II refinement settings                refine
 ``similarity.<obj>``      compose's S and P                           compose
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
@@ -46,6 +47,18 @@ def _material(m) -> dict[str, Any]:
     if isinstance(m, S.FluidMaterial) and m.emitter is not None:
         d["emitter"] = asdict(m.emitter)
     return d
+
+
+def _refine(scene: S.Scene) -> dict[str, Any] | None:
+    """Refinement settings; with active guidance they carry the reference camera the
+    guidance videos are rendered from (so without guidance a camera edit never touches
+    ``refine``)."""
+    if scene.refine is None:
+        return None
+    out = dict(scene.refine)
+    if (out.get("guidance") or {}).get("name", "none") != "none":
+        out["camera"] = asdict(scene.cameras.reference)
+    return out
 
 
 def scene_params(scene: S.Scene) -> dict[str, Any]:
@@ -112,6 +125,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
         },
         "outputs": asdict(scene.outputs),
         "settings": scene.settings,
+        "refine": _refine(scene),
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
     }
 
