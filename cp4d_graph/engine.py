@@ -242,6 +242,8 @@ class ScenePlan:
     scene: Scene | SceneFailure
     stages: dict[str, StageRecord | str]  # a record (decided now) or a task key
     events: dict[str, CacheEvent] = field(default_factory=dict)
+    specs: dict[str, TaskSpec] = field(default_factory=dict)  # every stage resolved to a key
+    error: dict[str, Any] | None = None  # a scene-level error (the expand hook failed)
 
 
 @dataclass
@@ -302,8 +304,15 @@ def plan(
     only: Iterable[str] | None = None,
     verify: bool = False,
     numba_threads: int = 1,
+    nodes: Sequence[Node] | None = None,
+    prior: Mapping[str, ScenePlan] | None = None,
 ) -> Plan:
-    """Resolve keys for the culled (scene x node) set; hits get no task."""
+    """Resolve keys for the culled (scene x node) set; hits get no task.
+
+    ``nodes`` (default: the pipeline's nodes up to ``until``) are the stages to resolve;
+    ``prior`` gives, per scene name, stages already resolved in an earlier phase of the
+    build (the prelude): their records are kept and later nodes may read them as inputs.
+    """
     names = {s.name for s in scenes}
     for name in names:
         if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
@@ -316,21 +325,39 @@ def plan(
         if unknown:
             raise ConfigError(f"--only: unknown scene(s) {unknown}; known: {sorted(names)}")
         scenes = [s for s in scenes if s.name in set(only)]
-    nodes = pipeline.upto(list(until) if until else None)
+    if nodes is None:
+        nodes = pipeline.upto(list(until) if until else None)
     tasks: dict[str, TaskSpec] = {}
     deps: dict[str, list[str]] = {}
     out = []
     for scene in scenes:
         sp = ScenePlan(scene, {})
+        before = (prior or {}).get(scene.name)
+        if before is not None:
+            sp.stages.update(before.stages)
+            sp.specs.update(before.specs)
         out.append(sp)
         if isinstance(scene, SceneFailure):
             continue
         previous = (read_index(store, scene.name) or {}).get("stages", {})
-        specs: dict[str, TaskSpec] = {}
+        specs = sp.specs
         for node in nodes:
             up_bad = [u for u in node.inputs.values() if u not in specs]
             if up_bad:
-                root = sp.stages[up_bad[0]]
+                root = sp.stages.get(up_bad[0])
+                if root is None:  # a prelude stage this scene does not have (no prompt)
+                    sp.stages[node.name] = StageRecord(
+                        node.name,
+                        None,
+                        StageStatus.FAILED,
+                        error={
+                            "type": "ConfigError",
+                            "message": f"reads stage {up_bad[0]!r}, which this scene does "
+                            "not have (a scene file without the prelude's input)",
+                            "node": node.name,
+                        },
+                    )
+                    continue
                 cause = (
                     root.error["node"]
                     if isinstance(root, StageRecord) and root.error
@@ -551,6 +578,7 @@ class _Recorder:
                 st = StageRecord(
                     name, spec.key, res.status, spec.parts, ev, res.error, res.wall_time_s
                 )
+                sp.stages[name] = st  # resolved: a later build phase reads it as prior
             elif st.key and (st.node, st.key) in self.corrupt:
                 # A hit whose artifact a downstream task found corrupt and recomputed.
                 e = self.corrupt[(st.node, st.key)]
@@ -565,6 +593,7 @@ class _Recorder:
             stages,
             source=str(sc.source) if sc.source else None,
             pipeline=self.pipeline,
+            error=sp.error,
         )
 
 
@@ -607,6 +636,11 @@ def build(
     Local threads by default; ``workers`` starts a ``distributed.LocalCluster`` with that
     many processes; ``scheduler`` connects to an existing cluster (its workers' thread
     counts are the cluster's; ``numba_threads`` still applies per task).
+
+    A pipeline with a ``prelude`` builds in two phases: first the prelude stages of the
+    scenes with ``expand=True`` (cached and recorded like any stage), then each such
+    scene is expanded from its prelude artifacts and every scene's other stages are
+    planned and built as usual.
     """
     t0 = time.perf_counter()
     store = store if isinstance(store, ArtifactStore) else ArtifactStore(store)
@@ -617,42 +651,105 @@ def build(
     else:
         tplan = plan_threads(cores, threads, numba_threads, workers)
         nthreads = tplan.numba_threads
-    the_plan = plan(
-        pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads
-    )
-    prog = Progress(the_plan, progress)
-    rec = _Recorder(the_plan, store, pipeline.name, prog)
-    rec.start()
-    if the_plan.tasks:
-        if scheduler or (workers and workers >= 1):
+    selected = pipeline.upto(list(until) if until else None)
+    rest_nodes = [n for n in selected if n.name not in pipeline.prelude]
+    # Any later stage of an expand scene needs its whole prelude (the params come from it).
+    pre_nodes = [
+        n for n in (pipeline.nodes if rest_nodes else selected) if n.name in pipeline.prelude
+    ]
+    # Scene names are checked and --only applied once, for both phases.
+    scenes = [sp.scene for sp in plan(pipeline, scenes, store, only=only, nodes=()).scenes]
+    with _Executor(tplan, workers, scheduler, progress) as run:
+        if pre_nodes:
+            waiting = [s for s in scenes if isinstance(s, Scene) and s.expand]
+            first = plan(pipeline, waiting, store, verify=verify,
+                         numba_threads=nthreads, nodes=pre_nodes)  # fmt: skip
+            rec1 = run(first, store, pipeline.name)
+        else:
+            first, rec1 = Plan([], {}, {}), None
+        prior = {sp.scene.name: sp for sp in first.scenes}
+        second_scenes: list[Scene | SceneFailure] = []
+        done: list[ScenePlan] = []  # prelude scenes that end before the second phase
+        for sc in scenes:
+            if not (isinstance(sc, Scene) and sc.expand):
+                second_scenes.append(sc)
+                continue
+            sp = prior[sc.name]
+            if not rest_nodes:
+                continue
+            bad = [st for st in sp.stages.values() if st.status != StageStatus.OK]
+            if bad:
+                cause = (bad[0].error or {}).get("node", bad[0].node)
+                for n in rest_nodes:
+                    sp.stages[n.name] = StageRecord(n.name, None, StageStatus.SKIPPED, error={
+                        "type": "UpstreamFailed", "message": f"input stage {cause!r} failed",
+                        "node": cause})  # fmt: skip
+                done.append(ScenePlan(sc, dict(sp.stages)))
+                continue
+            try:
+                arts = {name: store.open(st.node, st.key) for name, st in sp.stages.items()}
+                second_scenes.append(pipeline.expand(sc, arts))
+            except Exception as exc:  # noqa: BLE001 - recorded for this scene, the build goes on
+                done.append(ScenePlan(sc, dict(sp.stages), error=error_record(exc, "<expand>")))
+        second = plan(pipeline, second_scenes, store, verify=verify, numba_threads=nthreads,
+                      nodes=rest_nodes, prior=prior)  # fmt: skip
+        second.scenes.extend(done)
+        rec2 = run(second, store, pipeline.name) if (rest_nodes or second_scenes) else None
+    results = {**(rec1.results if rec1 else {}), **(rec2.results if rec2 else {})}
+    executed = sum(r.executed for r in results.values())
+    events = (rec1.events if rec1 else []) + (rec2.events if rec2 else [])
+    records = {**(rec1.records if rec1 else {}), **(rec2.records if rec2 else {})}
+    # Report scenes in input order.
+    order = [s.name for s in scenes]
+    records = {name: records[name] for name in order if name in records}
+    return BuildReport(records, events, executed, tplan, time.perf_counter() - t0)
+
+
+class _Executor:
+    """Runs plans on local threads or one Dask client kept open across build phases."""
+
+    def __init__(self, tplan, workers, scheduler, progress: bool) -> None:
+        self.tplan, self.workers, self.scheduler = tplan, workers, scheduler
+        self.progress = progress
+        self.client = self.cluster = None
+
+    def __enter__(self) -> _Executor:
+        return self
+
+    def _client(self):
+        if self.client is None:
             from distributed import Client, LocalCluster
 
-            if scheduler:
-                client, cluster = Client(scheduler), None
+            if self.scheduler:
+                self.client = Client(self.scheduler)
             else:
-                cluster = LocalCluster(
-                    n_workers=tplan.processes,
-                    threads_per_worker=tplan.threads,
+                self.cluster = LocalCluster(
+                    n_workers=self.tplan.processes,
+                    threads_per_worker=self.tplan.threads,
                     processes=True,
                     dashboard_address=":0",
                 )
-                client = Client(cluster)
-            if progress:
-                print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
-            try:
-                client.run(_preimport)  # same import race inside multi-threaded workers
-                _execute_distributed(the_plan, client, rec.on_result)
-            finally:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-        else:
-            _execute_local(the_plan, tplan.threads, rec.on_result)
-    executed = sum(r.executed for r in rec.results.values())
-    # Report scenes in input order.
-    order = [sp.scene.name for sp in the_plan.scenes]
-    records = {name: rec.records[name] for name in order}
-    return BuildReport(records, rec.events, executed, tplan, time.perf_counter() - t0)
+                self.client = Client(self.cluster)
+            if self.progress:
+                print(f"cp4d: dashboard {self.client.dashboard_link}", file=sys.stderr)
+            self.client.run(_preimport)  # same import race inside multi-threaded workers
+        return self.client
+
+    def __call__(self, the_plan: Plan, store: ArtifactStore, pipeline: str) -> _Recorder:
+        rec = _Recorder(the_plan, store, pipeline, Progress(the_plan, self.progress))
+        rec.start()
+        if the_plan.tasks:
+            if self.scheduler or (self.workers and self.workers >= 1):
+                _execute_distributed(the_plan, self._client(), rec.on_result)
+            else:
+                _execute_local(the_plan, self.tplan.threads, rec.on_result)
+        return rec
+
+    def __exit__(self, *exc: object) -> None:
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
 
 
 def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Scene | SceneFailure]:

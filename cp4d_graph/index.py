@@ -106,9 +106,9 @@ def update_index(
             updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             error=error,
         )
-        if error is None:
-            for name, st in stages.items():
-                record["stages"][name] = st.to_json()
+        # With a scene-level error the stages that did run (a prelude) are still recorded.
+        for name, st in stages.items():
+            record["stages"][name] = st.to_json()
         record["status"] = scene_status(record)
         store.write_text(f"{INDEX_DIR}/{scene}.json", json.dumps(record, indent=1))
     return record

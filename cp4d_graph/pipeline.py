@@ -31,6 +31,10 @@ class Scene:
     params: Mapping[str, Any]
     root: Path
     source: Path | None = None
+    # True: ``params`` are only what the pipeline's prelude nodes read (a text prompt,
+    # backend settings); the build runs the prelude first and the pipeline's ``expand``
+    # hook turns its artifacts into the full parameters (see ``Pipeline.prelude``).
+    expand: bool = False
 
     def describe(self) -> str:
         return f"scene {self.name!r}" + (f" ({self.source})" if self.source else "")
@@ -47,6 +51,8 @@ class SceneFailure:
 
 # (path, defaults, overrides) -> Scene; overrides win over the file, the file over defaults.
 SceneLoader = Callable[[Path, Mapping[str, Any], Mapping[str, Any]], Scene]
+# (scene with expand=True, {prelude stage: its artifact}) -> the scene with full params.
+ExpandHook = Callable[[Scene, Mapping[str, Any]], Scene]
 
 
 def read_mapping(path: Path) -> dict[str, Any]:
@@ -116,12 +122,21 @@ def lookup(params: Mapping[str, Any], dotted: str) -> Any:
 
 @dataclass(frozen=True)
 class Pipeline:
-    """An ordered set of nodes whose inputs come earlier, plus the scene loader."""
+    """An ordered set of nodes whose inputs come earlier, plus the scene loader.
+
+    ``prelude`` names leading nodes that turn a scene's *given* parameters into the
+    rest of them (the text ``plan``): for a scene with ``expand=True`` the build runs
+    the prelude first, then ``expand(scene, {stage: artifact})`` returns the scene with
+    its full parameter mapping, and the other nodes are keyed on that mapping's slices
+    (never on the prelude artifact's key unless they declare it as an input).
+    """
 
     name: str
     nodes: Sequence[Node]
     load_scene: SceneLoader = load_scene_file
     doc: str = ""
+    prelude: Sequence[str] = ()
+    expand: ExpandHook | None = None
     _by_name: dict[str, Node] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -137,7 +152,21 @@ class Pipeline:
                     )
             seen[n.name] = n
         object.__setattr__(self, "nodes", tuple(self.nodes))
+        object.__setattr__(self, "prelude", tuple(self.prelude))
         self._by_name.update(seen)
+        lead = self.stages[: len(self.prelude)]
+        if set(self.prelude) != set(lead):
+            raise ValueError(
+                f"pipeline {self.name!r}: prelude {list(self.prelude)} must name the first "
+                f"node(s) of the pipeline (it starts with {list(lead)})"
+            )
+        for n in self.nodes:
+            if n.name in self.prelude and any(u not in self.prelude for u in n.inputs.values()):
+                raise ValueError(
+                    f"pipeline {self.name!r}: prelude node {n.name!r} reads a later node"
+                )
+        if self.prelude and self.expand is None:
+            raise ValueError(f"pipeline {self.name!r}: a prelude needs an expand hook")
 
     @property
     def stages(self) -> tuple[str, ...]:
