@@ -79,9 +79,14 @@ def parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     p = sub.add_parser(
-        "run", help="build one scene file", description="Build one scene file into the store."
+        "run",
+        help="build one scene file, or one scene from a text prompt",
+        description="Build one scene into the store: a scene file, or a prompt such as "
+        '"A red rubber ball falls onto a wooden table and bounces" (an argument that is not '
+        "an existing path and reads as a sentence is a prompt; its scene name is derived "
+        "from the text).",
     )
-    p.add_argument("scene_file", metavar="SCENE_FILE")
+    p.add_argument("scene_file", metavar="SCENE_FILE_OR_PROMPT")
     _add_store(p)
     _add_exec(p)
 
@@ -160,14 +165,32 @@ def _summary(report, out=sys.stdout) -> None:
     )
 
 
+def is_prompt(arg: str) -> bool:
+    """A ``cp4d run`` argument is a prompt when it is no existing path and reads as a
+    sentence: three or more words, no path separator or scene-file suffix."""
+    from pathlib import Path
+
+    if Path(arg).exists() or "/" in arg or arg.lower().endswith((".yaml", ".yml", ".json")):
+        return False
+    return len(arg.split()) >= 3
+
+
 def _cmd_build(args, dataset: bool) -> int:
+    from solvers.errors import ConfigError
+
     from .engine import build, load_scenes
     from .pipeline import load_pipeline
     from .store import ArtifactStore
 
     pipe = load_pipeline(args.pipeline)
     store = ArtifactStore(args.store or _store_default())
-    scenes = load_scenes(pipe, args.dataset_file if dataset else args.scene_file, dataset)
+    target = args.dataset_file if dataset else args.scene_file
+    if not dataset and is_prompt(target):
+        if pipe.load_prompt is None:
+            raise ConfigError(f"pipeline {pipe.name!r} takes no prompts; give a scene file")
+        scenes = [pipe.load_prompt(" ".join(target.split()), {}, {}, None)]
+    else:
+        scenes = load_scenes(pipe, target, dataset)
     report = build(
         pipe,
         scenes,

@@ -137,6 +137,9 @@ class Pipeline:
     doc: str = ""
     prelude: Sequence[str] = ()
     expand: ExpandHook | None = None
+    # (text, defaults, overrides, root) -> Scene: a prompt given instead of a scene file
+    # (``cp4d run "TEXT"``, a dataset's ``prompts:``); None: the pipeline takes no prompts.
+    load_prompt: Callable[..., Scene] | None = None
     _by_name: dict[str, Node] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -213,7 +216,7 @@ def load_pipeline(spec: str | None = None) -> Pipeline:
     return obj
 
 
-_DATASET_KEYS = {"name", "defaults", "scenes"}
+_DATASET_KEYS = {"name", "defaults", "scenes", "prompts"}
 
 
 def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFailure], str]:
@@ -233,13 +236,26 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     defaults = data.get("defaults") or {}
     if not isinstance(defaults, dict):
         raise ConfigError(f"{path}: 'defaults' must be a mapping")
-    entries = data.get("scenes")
-    if not isinstance(entries, list) or not entries:
-        raise ConfigError(f"{path}: 'scenes' must be a non-empty list of scene files")
+    entries = list(data.get("scenes") or []) + [
+        p if isinstance(p, dict) else {"prompt": p} for p in data.get("prompts") or []
+    ]
+    if not entries or not isinstance(data.get("scenes") or [], list):
+        raise ConfigError(
+            f"{path}: 'scenes' (scene files) and/or 'prompts' (sentences) must be non-empty lists"
+        )
     out: list[Scene | SceneFailure] = []
     names: dict[str, Path] = {}
     for i, entry in enumerate(entries):
         overrides: Mapping[str, Any] = {}
+        if isinstance(entry, dict) and "prompt" in entry:
+            scene = _dataset_prompt(path, i, entry, defaults, pipeline)
+            if scene.name in names:
+                raise ConfigError(
+                    f"{path}: scene name {scene.name!r} is used twice; give one a 'name'"
+                )
+            names[scene.name] = path
+            out.append(scene)
+            continue
         if isinstance(entry, dict):
             if set(entry) - {"file", "overrides"} or "file" not in entry:
                 raise ConfigError(f"{path}: scenes[{i}] must be a path or {{file, overrides}}")
@@ -261,3 +277,24 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
         names[scene.name] = scene_path
         out.append(scene)
     return out, str(data.get("name", path.stem))
+
+
+def _dataset_prompt(path: Path, i: int, entry: Mapping[str, Any], defaults, pipeline: Pipeline):
+    """A dataset entry ``{prompt: TEXT, name?, overrides?}`` (or a string under ``prompts``)."""
+    if pipeline.load_prompt is None:
+        raise ConfigError(
+            f"{path}: entry {i} is a prompt, but pipeline {pipeline.name!r} takes none"
+        )
+    extra = set(entry) - {"prompt", "name", "overrides"}
+    if extra or not isinstance(entry["prompt"], str):
+        raise ConfigError(
+            f"{path}: entry {i}: a prompt entry is {{prompt: TEXT, name?, overrides?}} (got {dict(entry)!r})"
+        )
+    over = dict(entry.get("overrides") or {})
+    if entry.get("name"):
+        over["name"] = entry["name"]
+    try:
+        return pipeline.load_prompt(entry["prompt"], defaults, over, path.parent)
+    except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
+        name = entry.get("name") or f"prompt-{i}"
+        return SceneFailure(name, path, exc)

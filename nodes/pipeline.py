@@ -7,18 +7,22 @@ project's default once ``cp4d_graph/defaults.py`` names it.
 from __future__ import annotations
 
 from cp4d_graph.pipeline import Pipeline
-from cp4d_graph.scene.params import engine_scene
+from cp4d_graph.scene.params import engine_scene, prompt_scene
 from nodes.compose import compose
 from nodes.lift import lift
 from nodes.metrics import metrics
+from nodes.plan import expand, plan
 from nodes.render import render_node
 from nodes.simulate import simulate
 
 PIPELINE = Pipeline(
     "cp4d",
-    [lift, simulate, compose, render_node, metrics],
+    [plan, lift, simulate, compose, render_node, metrics],
     load_scene=engine_scene,
-    doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
+    doc="[prompt -> plan ->] scene -> lift -> simulate -> compose -> render (videos) -> metrics",
+    prelude=("plan",),
+    expand=expand,
+    load_prompt=prompt_scene,
 )
 
 

@@ -570,8 +570,13 @@ def _settings(c: _Checker, v: Any, path: tuple) -> dict[str, dict[str, Any]]:
     return out
 
 
-def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
-    """Validate a parsed scene document; raises ``SceneError`` listing every problem."""
+def scene_from_marked(
+    marked: Marked, base: Path | None = None, *, check_overlaps: bool = True
+) -> S.Scene:
+    """Validate a parsed scene document; raises ``SceneError`` listing every problem.
+
+    ``check_overlaps=False`` skips the t = 0 overlap test (a prompt scene's explicit fields
+    are checked before the plan has placed its objects)."""
     c = _Checker(marked)
     base = (
         base
@@ -682,7 +687,7 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
                 video=c.choice(od, "video", op, ("mp4", "gif"), "mp4") or "mp4",
             )
     overrides = _settings(c, top["settings"], ("settings",)) if "settings" in top else {}
-    if not c.issues and all(o is not None for o in objects):
+    if check_overlaps and not c.issues and all(o is not None for o in objects):
         from cp4d_graph.scene.geometry import check_initial_overlaps
 
         gh = None
@@ -741,3 +746,108 @@ def loads_scene(text: str, base: str | Path | None = None, file: str = "<string>
     except YamlSyntaxError as exc:
         raise SceneError([SceneIssue(exc.file, exc.line, "", exc.message)]) from None
     return scene_from_marked(marked, Path(base) if base is not None else None)
+
+
+# --- prompt scenes ----------------------------------------------------------------------
+# A scene file with `prompt:` gives the text; every other field it writes wins over the
+# plan's estimate, field by field (objects are matched by name: the plan names objects
+# after their noun, `ball`, or `ball_1`, `ball_2` for "two balls").
+BACKEND_ROLES = ("parse", "llm", "t2i", "edit", "segment", "depth", "guidance")
+PARSE_NAMES = ("auto", "spacy", "grammar")
+LLM_KEYS = ("name", "base_url", "model", "api_key_env", "timeout_s")
+_PLACEHOLDER_SHAPE = {"sphere": {"radius": 0.1}}
+_PLACEHOLDER_NUMBERS = {"E": 1.0e5, "density": 1000.0, "yield_stress": 1.0e3}
+
+
+def _placeholder_kind(mat: dict) -> str:
+    """A kind whose keys include every key an override gives (to validate them)."""
+    given = set(mat) - {"kind"}
+    for kind in ("elastic", "plastic", "granular", "snow", "rigid", "fluid", "static"):
+        if given <= set(_MAT_KEYS[kind]):
+            return kind
+    return "elastic"  # the unknown keys are reported against elastic's
+
+
+def check_backends(c: _Checker, v: Any, path: tuple) -> dict:
+    """``backends: {parse: {name}, llm: null | {name, base_url, model, api_key_env, timeout_s}}``."""
+    d = c.mapping(v, path, BACKEND_ROLES) if v is not None else {}
+    if d is None:
+        return {}
+    out: dict[str, Any] = {k: d[k] for k in d if k in BACKEND_ROLES}
+    if "parse" in d and d["parse"] is not None:
+        pd = c.mapping(d["parse"], path + ("parse",), ("name",))
+        if pd is not None:
+            c.choice(pd, "name", path + ("parse",), PARSE_NAMES, "auto")
+    if d.get("llm") is not None:
+        lp = path + ("llm",)
+        ld = d["llm"]
+        if isinstance(ld, dict) and ("api_key" in ld or "key" in ld):
+            c.error(lp + ("api_key" if "api_key" in ld else "key",),
+                    "never write a key in a scene file (it would enter artifacts); put it in "
+                    "an environment variable and name that variable with api_key_env")  # fmt: skip
+        else:
+            ld = c.mapping(ld, lp, LLM_KEYS, ("name", "base_url", "model"))
+            if ld is not None:
+                from backends.parse import PLANNERS
+
+                c.choice(ld, "name", lp, tuple(PLANNERS))
+                c.string(ld, "base_url", lp)
+                c.string(ld, "model", lp)
+                c.string(ld, "api_key_env", lp, None)
+                c.number(ld, "timeout_s", lp, 60.0, gt=0, le=3600)
+    return out
+
+
+def check_prompt_document(marked: Marked, base: Path) -> None:
+    """Validate a prompt scene's explicit fields before anything runs (raises SceneError).
+
+    Fields the plan will fill (an object's shape, its material kind...) get valid
+    placeholders so that the scene-file rules check everything the file does say; the
+    full scene is validated again once the plan is expanded.
+    """
+    c = _Checker(marked)
+    top = c.mapping(marked.value, (), _TOP + ("prompt", "backends"), ("prompt",))
+    if top is None:
+        raise SceneError(c.issues)
+    p = top.get("prompt")
+    if not isinstance(p, str) or len(p.split()) < 2:
+        c.error(("prompt",), f"must be a sentence such as 'A red rubber ball falls onto a "
+                f"wooden table and bounces.' (got {_show(p)})")  # fmt: skip
+    check_backends(c, top.get("backends"), ("backends",))
+    doc = {k: v for k, v in top.items() if k not in ("prompt", "backends")}
+    doc.setdefault("name", "prompt")
+    doc.setdefault("duration", 1.0)
+    objs = doc.get("objects")
+    if objs is None:
+        doc["objects"] = [{"name": "placeholder", "shape": _PLACEHOLDER_SHAPE,
+                           "material": {"kind": "rigid", "density": 1000.0}}]  # fmt: skip
+    elif isinstance(objs, list) and objs:
+        filled = []
+        for i, o in enumerate(objs):
+            if not isinstance(o, dict):
+                filled.append(o)
+                continue
+            o = dict(o)
+            if "name" not in o:
+                c.error(("objects", i), "missing required key 'name': a prompt scene's object "
+                        "names the plan object it overrides (its noun: 'ball'; 'ball_1', "
+                        "'ball_2' for 'two balls')")  # fmt: skip
+            o.setdefault("shape", _PLACEHOLDER_SHAPE)
+            m = o.get("material", {"kind": "rigid", "density": 1000.0})
+            if isinstance(m, dict):
+                m = dict(m)
+                m.setdefault("kind", _placeholder_kind(m))
+                for k, val in _PLACEHOLDER_NUMBERS.items():
+                    if k in _MAT_KEYS[m["kind"]] and k not in m:
+                        m[k] = val
+            o["material"] = m
+            filled.append(o)
+        doc["objects"] = filled
+    if c.issues:
+        raise SceneError(c.issues)
+    completed = Marked(doc, marked.file, marked.lines, marked.key_lines)
+    scene_from_marked(completed, base, check_overlaps=False)
+
+
+def is_prompt_document(value: Any) -> bool:
+    return isinstance(value, dict) and "prompt" in value

@@ -129,8 +129,55 @@ def engine_scene(path: str | Path, defaults: dict | None = None, overrides: dict
     """The engine's scene loader: validate the file (a dataset's ``defaults`` lie under its
     values, an entry's ``overrides`` over them), then map it to a ``cp4d_graph.pipeline.Scene``."""
     from cp4d_graph.pipeline import Scene as EngineScene
-    from cp4d_graph.scene.load import load_scene
+    from cp4d_graph.scene.load import SceneError, SceneIssue, is_prompt_document, load_scene
+    from cp4d_graph.scene.marks import YamlSyntaxError, load_marked_file
 
     path = Path(path).resolve()
+    try:
+        marked = load_marked_file(path)
+    except YamlSyntaxError as exc:
+        raise SceneError([SceneIssue(exc.file, exc.line, "", exc.message)]) from None
+    if is_prompt_document(marked.value) or is_prompt_document(overrides):
+        if defaults or overrides:
+            marked.value = deep_merge(
+                deep_merge(dict(defaults or {}), marked.value), dict(overrides or {})
+            )
+        return prompt_scene_from_marked(marked, path.parent, source=path)
     scene = load_scene(path, defaults=dict(defaults or {}), overrides=dict(overrides or {}))
     return EngineScene(name=scene.name, params=scene_params(scene), root=path.parent, source=path)
+
+
+def prompt_scene_from_marked(marked, root: Path, source: Path | None = None):
+    """A prompt scene (``prompt:`` plus explicit fields): validated now, planned by the
+    ``plan`` node, expanded by :func:`nodes.plan.expand` (``Scene.expand`` is True)."""
+    from backends.parse import parser_identity
+    from cp4d_graph.pipeline import Scene as EngineScene
+    from cp4d_graph.scene.load import SceneError, SceneIssue, check_prompt_document
+    from nodes.plan.estimate import scene_name
+
+    check_prompt_document(marked, root)
+    doc = dict(marked.value)
+    prompt = " ".join(doc.pop("prompt").split())
+    backends = dict(doc.pop("backends", None) or {})
+    parse = (backends.get("parse") or {}).get("name", "auto")
+    try:
+        backends["parse"] = parser_identity(parse)
+    except ValueError as exc:
+        line = marked.line(("backends", "parse"))
+        raise SceneError([SceneIssue(marked.file, line, "backends.parse.name", str(exc))]) from None
+    llm = backends.get("llm")
+    backends["llm"] = None if not llm else {"timeout_s": 60.0, **llm}
+    name = doc.pop("name", None) or scene_name(prompt)
+    lines = [[list(k), v] for k, v in marked.lines.items()]
+    params = {"prompt": prompt, "backends": backends, "scene": doc, "scene_lines": lines,
+              "scene_file": marked.file}  # fmt: skip
+    return EngineScene(name=name, params=params, root=root, source=source, expand=True)
+
+
+def prompt_scene(text: str, defaults: dict | None = None, overrides: dict | None = None,
+                 root: Path | None = None):  # fmt: skip
+    """A scene from a prompt given on the command line or in a dataset file."""
+    from cp4d_graph.scene.marks import Marked
+
+    value = deep_merge(deep_merge(dict(defaults or {}), {"prompt": text}), dict(overrides or {}))
+    return prompt_scene_from_marked(Marked(value, "<prompt>"), root or Path.cwd())
