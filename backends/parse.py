@@ -169,7 +169,7 @@ def _tag_word(word: str, lemma: str, pos: str | None) -> str:
         return "VERB"
     mats = material_words()
     if word in mats or lemma in mats:
-        return "MAT"
+        return "MAT"  # (the tokenizers keep a material word's own form as its lemma)
     if lemma in lex["nouns"] or lemma in lex["quantities"] or lemma in lex["hypernyms"]:
         return "NOUN"
     if word in _AUX:
@@ -235,7 +235,7 @@ class GrammarParser(PromptParser):
                 continue
             if w.endswith("'s"):
                 w = w[:-2]
-            lemma = _grammar_lemma(w)
+            lemma = w if w in material_words() else _grammar_lemma(w)
             toks.append(Token(w, lemma, _tag_word(w, lemma, None), m.start()))
         return _merge_bigrams(toks)
 
@@ -261,7 +261,7 @@ class SpacyParser(PromptParser):
                 continue
             if w in ("'s", "s"):
                 continue
-            lemma = t.lemma_.lower()
+            lemma = w if w in material_words() else t.lemma_.lower()
             lex = lexicon()
             # The lexicon's own forms win (spaCy lemmatises "dice" to "dice", "fell" to "fell"...).
             g = _grammar_lemma(w)
@@ -372,7 +372,7 @@ def _chunks(tokens: list[Token]) -> list[tuple[str, Any]]:
 
     def close() -> None:
         nonlocal cur
-        if cur is not None and any(t.tag in nominal for t in cur.tokens):
+        if cur is not None and any(t.tag in nominal for t in cur.tokens + cur.of):
             out.append(("np", cur))
         cur = None
 
@@ -390,7 +390,7 @@ def _chunks(tokens: list[Token]) -> list[tuple[str, Any]]:
             cur.tokens.append(t)
             # "a cube of jelly", "a pair of dice": the of-phrase belongs to this one.
             if (
-                t.tag in ("NOUN", "UNOUN", "MAT")
+                (t.tag in ("NOUN", "UNOUN", "MAT") or t.text in ("pair", "couple"))
                 and i + 2 < len(tokens)
                 and tokens[i + 1].text == "of"
                 and tokens[i + 2].tag in ("MAT", "COL", "SIZE", "ADJ", "NOUN", "NUM", "DET")
@@ -423,6 +423,8 @@ def _head(p: Phrase) -> tuple[str, list[str], list[str]]:
     """(head noun, material words, other modifier words) of a noun phrase."""
     lex = lexicon()
     nominal = [t for t in p.tokens if t.tag in ("NOUN", "MAT", "UNOUN")]
+    if not nominal:  # "a pair of dice": the head is the of-noun
+        nominal = [t for t in p.of if t.tag in ("NOUN", "MAT", "UNOUN")]
     head = nominal[-1]
     mods = [t.lemma for t in nominal[:-1]]
     mats = [t.lemma for t in p.tokens + p.of if t.tag == "MAT" and t is not head]
@@ -483,9 +485,30 @@ def _object(p: Phrase, role: str, measures: dict[str, float]) -> dict[str, Any]:
     }
 
 
+@cache
+def _surface_words() -> frozenset[str]:
+    lex = lexicon()
+    words = set(_SURFACE_HEADS) | _INCLINES
+    for ws in lex["surfaces"].values():
+        words |= set(ws)
+    return frozenset(words - set(lex["nouns"]))
+
+
 def _is_surface(p: Phrase) -> bool:
     noun, _, _ = _head(p)
-    return noun in _SURFACE_HEADS or noun in _INCLINES
+    return noun in _surface_words()
+
+
+def _is_place(p: Phrase, prep: str | None) -> bool:
+    """A location rather than an object: after on/in/across/along/over ("bounces on the
+    wooden court", "collapses in the sun"), a phrase whose head is no known object noun."""
+    lex = lexicon()
+    noun, mats, _ = _head(p)
+    if prep not in ("on", "in", "across", "along", "over", "at", "under", "near", "around"):
+        return False
+    return (
+        noun not in lex["nouns"] and noun not in lex["quantities"] and noun not in material_words()
+    )
 
 
 def _split(prompt: str, tokenize) -> dict[str, Any]:
@@ -505,6 +528,7 @@ def _split(prompt: str, tokenize) -> dict[str, Any]:
     background_phrases: list[str] = []
     incline = False
     seen_verb = False
+    agent = False
     prep: str | None = None
     for kind, item in chunks:
         if kind == "verb":
@@ -520,6 +544,12 @@ def _split(prompt: str, tokenize) -> dict[str, Any]:
                 prep = None
                 continue
             if not seen_verb and prep is None:
+                if _head(item)[0] in lex["agents"]:
+                    agent = True  # "the child throws a ball": the ball moves
+                    continue
+                objects.append(_object(item, "mover", measures))
+                continue
+            if agent and not any(o["role"] == "mover" for o in objects) and prep is None:
                 objects.append(_object(item, "mover", measures))
                 continue
             if prep in ("in", "inside", "on", "upon", "onto", "at", "across", "along", "over",
@@ -548,8 +578,12 @@ def _split(prompt: str, tokenize) -> dict[str, Any]:
                     prep = None
                     continue
                 rel = "beside"
+            if _is_place(item, prep):
+                background_phrases.append(_phrase_text(item))
+                prep = None
+                continue
             obj = _object(item, "target", measures)
-            if obj["noun"] in lex["quantities"] and not obj["material_words"] and objects:
+            if prep == "into" and obj["noun"] in lex["quantities"] and not obj["material_words"]:
                 prep = None  # "melts into a heap", "collapses into a pile": a result, not an object
                 continue
             objects.append(obj)

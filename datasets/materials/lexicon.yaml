@@ -222,6 +222,8 @@ hypernyms:
   river: water
   rain: water
   oilspill: oil
+# Agents: a sentence's subject that does the action to the object ("someone pours water").
+agents: [someone, somebody, person, child, kid, boy, girl, man, woman, player, hand, dog, cat, people, he, she, i, we, you, they, robot arm, chef, cook]
 # Motion verbs (lemmas) -> the motion they mean; particles ("down", "off") refine it.
 motions:
   fall: fall
@@ -318,7 +320,7 @@ surfaces:
   tiles: [tile, tiles, tiled, kitchen, bathroom, marble]
   sand: [sand, sandy, beach, desert, dune, playground]
   snow: [snow, snowy, winter, slope, mountain, arctic, frozen]
-  carpet: [carpet, rug, carpeted, bedroom, nursery]
+  carpet: [carpet, rug, carpeted, bedroom, nursery, mat]
   water_edge: [lake, pond, river, shore, lakeside, riverbank, poolside, pool]
   plain: [studio, void, white, lab, laboratory, gallery, stage]
 surface_material: {wood: wood, grass: soil, concrete: concrete, tiles: ceramic, sand: sand, snow: snow, carpet: cloth, water_edge: sand, plain: plastic}
