@@ -370,18 +370,30 @@ def estimate(prompt: str, split: dict[str, Any], planner=None) -> dict[str, Any]
 
 
 def merge_llm(planner, prompt: str, groups: list[dict], motion: dict, warnings: list[str]) -> None:
-    """The LLM's materials and forces answers on top of the table, value by value.
-
-    ``planner.materials(prompt, objects)`` answers one dict per object (in order) with
-    any of kind, E, nu, density, friction, restitution and the kind's parameters;
-    ``planner.forces(prompt, objects)`` answers ``{gravity?, damping?, height_m?,
-    speed_mps?}``. Every value taken records ``source: llm:<model>``; all values go
-    through the same clamping as the table's.
-    """
+    """Ask the LLM planner for materials and forces and merge its answers (below)."""
     tag = f"llm:{planner.identity().get('model', '?')}"
     objs = [{"phrase": g["split"]["phrase"], "noun": g["split"]["noun"]} for g in groups]
-    answers = planner.materials(prompt, objs) or []
-    for g, ans in zip(groups, answers, strict=False):
+    merge_answers(
+        groups, motion, planner.materials(prompt, objs), planner.forces(prompt, objs), tag, warnings
+    )
+
+
+def merge_answers(
+    groups: list[dict],
+    motion: dict,
+    materials: list[dict] | None,
+    forces: dict | None,
+    tag: str,
+    warnings: list[str],
+) -> None:
+    """The LLM's materials and forces answers on top of the table, value by value.
+
+    ``materials``: one dict per object group (in order) with any of kind, E, nu,
+    density, friction, restitution and the kind's parameters; ``forces``: ``{gravity?,
+    damping?, height_m?, speed_mps?}``. Every value taken records ``source: <tag>``
+    (``llm:<model>``); the plan clamps them afterwards like the table's.
+    """
+    for g, ans in zip(groups, materials or [], strict=False):
         mat = g["mat"]
         kind = ans.get("kind", mat["kind"])
         if kind not in KINDS:
@@ -390,20 +402,21 @@ def merge_llm(planner, prompt: str, groups: list[dict], motion: dict, warnings: 
         if kind != mat["kind"]:
             base = plan_material(table()[KIND_ROW[kind]], f"{tag} chose kind {kind}")
             base.update({k: v for k, v in mat.items() if k in ("E", "nu", "density")})
+            base["source"].update({k: mat["source"][k] for k in ("E", "nu", "density") if k in mat})
             mat.clear()
             mat.update(base)
-            mat["kind"] = kind
             mat["source"]["kind"] = tag
         for k, v in ans.items():
             if k == "kind" or not isinstance(v, int | float) or isinstance(v, bool):
                 continue
             mat[k] = float(v)
             mat["source"][k] = tag
-    forces = planner.forces(prompt, objs) or {}
+    forces = forces or {}
     f: dict[str, Any] = {}
     for k in ("gravity", "damping"):
         if k in forces:
             f[k] = forces[k]
+            motion.setdefault("source", {})[k] = tag
     for k in ("height_m", "speed_mps"):
         if isinstance(forces.get(k), int | float):
             motion[k] = float(forces[k])
