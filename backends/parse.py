@@ -172,8 +172,8 @@ def _tag_word(word: str, lemma: str, pos: str | None) -> str:
         return "MAT"  # (the tokenizers keep a material word's own form as its lemma)
     if lemma in lex["nouns"] or lemma in lex["quantities"] or lemma in lex["hypernyms"]:
         return "NOUN"
-    if word in _AUX:
-        return "X"
+    if word in _AUX or (pos is None and word.endswith("ly") and len(word) > 4):
+        return "X"  # (an unknown -ly word is an adverb, not an object)
     if pos in ("NOUN", "PROPN"):
         return "UNOUN"
     if pos in ("ADJ",):

@@ -176,6 +176,8 @@ def is_prompt(arg: str) -> bool:
 
 
 def _cmd_build(args, dataset: bool) -> int:
+    from pathlib import Path
+
     from solvers.errors import ConfigError
 
     from .engine import build, load_scenes
@@ -190,6 +192,9 @@ def _cmd_build(args, dataset: bool) -> int:
             raise ConfigError(f"pipeline {pipe.name!r} takes no prompts; give a scene file")
         scenes = [pipe.load_prompt(" ".join(target.split()), {}, {}, None)]
     else:
+        if not Path(target).exists():
+            what = "dataset file" if dataset else "scene file (or a prompt of 3 or more words)"
+            raise ConfigError(f"{target}: no such {what}")
         scenes = load_scenes(pipe, target, dataset)
     report = build(
         pipe,

@@ -829,6 +829,7 @@ def check_prompt_document(marked: Marked, base: Path) -> None:
                 continue
             o = dict(o)
             if "name" not in o:
+                o["name"] = f"unnamed{i}"  # reported just below, once
                 c.error(("objects", i), "missing required key 'name': a prompt scene's object "
                         "names the plan object it overrides (its noun: 'ball'; 'ball_1', "
                         "'ball_2' for 'two balls')")  # fmt: skip
@@ -843,10 +844,14 @@ def check_prompt_document(marked: Marked, base: Path) -> None:
             o["material"] = m
             filled.append(o)
         doc["objects"] = filled
-    if c.issues:
-        raise SceneError(c.issues)
     completed = Marked(doc, marked.file, marked.lines, marked.key_lines)
-    scene_from_marked(completed, base, check_overlaps=False)
+    issues = list(c.issues)
+    try:
+        scene_from_marked(completed, base, check_overlaps=False)
+    except SceneError as exc:
+        issues += [i for i in exc.issues if i not in issues]
+    if issues:
+        raise SceneError(issues)
 
 
 def is_prompt_document(value: Any) -> bool:

@@ -142,12 +142,14 @@ def engine_scene(path: str | Path, defaults: dict | None = None, overrides: dict
             marked.value = deep_merge(
                 deep_merge(dict(defaults or {}), marked.value), dict(overrides or {})
             )
-        return prompt_scene_from_marked(marked, path.parent, source=path)
+        return prompt_scene_from_marked(marked, path.parent, source=path, name=path.stem)
     scene = load_scene(path, defaults=dict(defaults or {}), overrides=dict(overrides or {}))
     return EngineScene(name=scene.name, params=scene_params(scene), root=path.parent, source=path)
 
 
-def prompt_scene_from_marked(marked, root: Path, source: Path | None = None):
+def prompt_scene_from_marked(
+    marked, root: Path, source: Path | None = None, name: str | None = None
+):
     """A prompt scene (``prompt:`` plus explicit fields): validated now, planned by the
     ``plan`` node, expanded by :func:`nodes.plan.expand` (``Scene.expand`` is True)."""
     from backends.parse import parser_identity
@@ -167,7 +169,7 @@ def prompt_scene_from_marked(marked, root: Path, source: Path | None = None):
         raise SceneError([SceneIssue(marked.file, line, "backends.parse.name", str(exc))]) from None
     llm = backends.get("llm")
     backends["llm"] = None if not llm else {"timeout_s": 60.0, **llm}
-    name = doc.pop("name", None) or scene_name(prompt)
+    name = doc.pop("name", None) or name or scene_name(prompt)
     lines = [[list(k), v] for k, v in marked.lines.items()]
     params = {"prompt": prompt, "backends": backends, "scene": doc, "scene_lines": lines,
               "scene_file": marked.file}  # fmt: skip

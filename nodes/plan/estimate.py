@@ -208,7 +208,11 @@ def background(split: dict[str, Any]) -> dict[str, Any]:
     lex = lexicon()
     words = [w.lower() for w in split["background"].get("words", [])]
     lem = {w.rstrip("s") for w in words} | set(words)
-    surface = next((s for s, ws in lex["surfaces"].items() if lem & set(ws)), "wood")
+    # The first word that names a surface wins: "a snowy field" is snow, not grass.
+    surface = next(
+        (s for w in words for s, ws in lex["surfaces"].items() if w in ws or w.rstrip("s") in ws),
+        "wood",
+    )
     around = "open_sky"
     for s, ws in lex["surroundings"].items():
         if lem & set(ws):
