@@ -24,6 +24,7 @@ import difflib
 import importlib
 import importlib.util
 import re
+import threading
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -250,7 +251,7 @@ class SpacyParser(PromptParser):
 
     def __init__(self, model: str = SPACY_MODEL) -> None:
         self.model = model
-        self.nlp = _spacy_pipeline(model)
+        self.nlp = _spacy(model)
 
     def tokens(self, text: str) -> list[Token]:
         toks = []
@@ -274,11 +275,19 @@ class SpacyParser(PromptParser):
         return parser_identity("spacy")
 
 
+_SPACY_LOCK = threading.Lock()
+
+
 @cache
 def _spacy_pipeline(model: str):
     import spacy
 
     return spacy.load(model, exclude=["ner"])
+
+
+def _spacy(model: str):
+    with _SPACY_LOCK:  # two plan tasks in one process load the model once
+        return _spacy_pipeline(model)
 
 
 def spacy_available(model: str = SPACY_MODEL) -> bool:

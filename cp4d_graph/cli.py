@@ -139,7 +139,8 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _summary(report, out=sys.stdout) -> None:
+def _summary(report, out=None) -> None:
+    out = out or sys.stdout  # looked up per call (a test may have replaced sys.stdout)
     for scene, rec in report.records.items():
         if rec["status"] == "ok":
             continue
@@ -220,11 +221,12 @@ def _cmd_build(args, dataset: bool) -> int:
 _VIDEO_SUFFIXES = (".mp4", ".gif", ".webm")
 
 
-def _print_outputs(store, report, out=sys.stdout) -> None:
+def _print_outputs(store, report, out=None) -> None:
     """List the side files that a one-scene build produced: videos by path, the rest counted.
 
     Generic over pipelines: whatever a stage wrote to its ``files_dir`` is an output.
     """
+    out = out or sys.stdout
     for scene, rec in report.records.items():
         for stage, st in rec.get("stages", {}).items():
             if st.get("status") != "ok":

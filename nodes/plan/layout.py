@@ -15,8 +15,8 @@ from nodes.plan.estimate import DROP_HEIGHT, G
 THROW_TIME = 0.45  # s of flight for a throw aimed at a target
 RAMP_DEG = 20.0
 # Clip length after the motion's main event (s), so a bounce or a splash is seen.
-SETTLE = 0.5
-DURATION_RANGE = (0.5, 2.0)
+SETTLE = 0.4
+DURATION_RANGE = (0.4, 2.0)
 
 
 def _half_height(o: dict[str, Any]) -> float:
