@@ -241,7 +241,8 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     ]
     if not entries or not isinstance(data.get("scenes") or [], list):
         raise ConfigError(
-            f"{path}: 'scenes' (scene files) and/or 'prompts' (sentences) must be non-empty lists"
+            f"{path}: 'scenes' must be a non-empty list of scene files (or give 'prompts', "
+            "a list of sentences)"
         )
     out: list[Scene | SceneFailure] = []
     names: dict[str, Path] = {}
