@@ -295,6 +295,25 @@ def _resolve_params(scene: Scene, node: Node) -> tuple[dict[str, Any], dict[str,
     return kwargs, keyed
 
 
+def select_scenes(
+    scenes: Sequence[Scene | SceneFailure], only: Iterable[str] | None
+) -> list[Scene | SceneFailure]:
+    """Check the scene names (they name index files) and apply ``--only``."""
+    names = {s.name for s in scenes}
+    for name in names:
+        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+            raise ConfigError(
+                f"scene name {name!r}: must be a non-empty string without '/' that does not "
+                "start with '.' (it names the scene's index file)"
+            )
+    if only:
+        unknown = sorted(set(only) - names)
+        if unknown:
+            raise ConfigError(f"--only: unknown scene(s) {unknown}; known: {sorted(names)}")
+        scenes = [s for s in scenes if s.name in set(only)]
+    return list(scenes)
+
+
 def plan(
     pipeline: Pipeline,
     scenes: Sequence[Scene | SceneFailure],
@@ -313,18 +332,7 @@ def plan(
     ``prior`` gives, per scene name, stages already resolved in an earlier phase of the
     build (the prelude): their records are kept and later nodes may read them as inputs.
     """
-    names = {s.name for s in scenes}
-    for name in names:
-        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-            raise ConfigError(
-                f"scene name {name!r}: must be a non-empty string without '/' that does not "
-                "start with '.' (it names the scene's index file)"
-            )
-    if only:
-        unknown = sorted(set(only) - names)
-        if unknown:
-            raise ConfigError(f"--only: unknown scene(s) {unknown}; known: {sorted(names)}")
-        scenes = [s for s in scenes if s.name in set(only)]
+    scenes = select_scenes(scenes, only)
     if nodes is None:
         nodes = pipeline.upto(list(until) if until else None)
     tasks: dict[str, TaskSpec] = {}
@@ -658,7 +666,7 @@ def build(
         n for n in (pipeline.nodes if rest_nodes else selected) if n.name in pipeline.prelude
     ]
     # Scene names are checked and --only applied once, for both phases.
-    scenes = [sp.scene for sp in plan(pipeline, scenes, store, only=only, nodes=()).scenes]
+    scenes = select_scenes(scenes, only)
     with _Executor(tplan, workers, scheduler, progress) as run:
         if pre_nodes:
             waiting = [s for s in scenes if isinstance(s, Scene) and s.expand]

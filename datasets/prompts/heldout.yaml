@@ -3,6 +3,10 @@
 # {motion}" and 10 free sentences. Expected: kind and material row of the first (moving)
 # object, its count, the motion, and the number of object groups (2 for "X falls onto Y").
 # tests/plan/test_prompt_suite.py reports the accuracy per field and asserts a floor.
+# History (docs/plan.md): after the first run three expected labels were corrected ("a
+# metal can" is metal, "an iron anvil" iron, the melting ice cream's plate counted as an
+# object like the other plates), and its misses prompted general parser rules; no word of
+# these prompts was added to the lexicon for them. blind.yaml is the untouched split.
 split: heldout
 standard:
   - {prompt: "On a kitchen counter, a green rubber ball bounces.", kind: elastic, material: rubber, count: 1, motion: bounce, objects: 1}
