@@ -5,8 +5,9 @@
 # tests/plan/test_prompt_suite.py reports the accuracy per field and asserts a floor.
 # History (docs/plan.md): after the first run three expected labels were corrected ("a
 # metal can" is metal, "an iron anvil" iron, the melting ice cream's plate counted as an
-# object like the other plates), and its misses prompted general parser rules; no word of
-# these prompts was added to the lexicon for them. blind.yaml is the untouched split.
+# object like the other plates), and its misses prompted general parser rules, one of them
+# with a word list taken partly from these prompts (the lexicon's `agents`: "someone",
+# "child", ...). blind.yaml is the untouched split.
 split: heldout
 standard:
   - {prompt: "On a kitchen counter, a green rubber ball bounces.", kind: elastic, material: rubber, count: 1, motion: bounce, objects: 1}
