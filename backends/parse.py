@@ -45,7 +45,7 @@ _PREP_REL = {"onto": "onto", "on": "onto", "upon": "onto", "into": "into", "in":
              "inside": "into", "against": "against", "at": "against", "toward": "against",
              "towards": "against", "beside": "beside", "next": "beside", "near": "beside",
              "over": "onto", "across": None, "down": None, "off": None, "from": None,
-             "through": None, "along": None, "onto_": "onto"}  # fmt: skip
+             "through": None, "along": None}  # fmt: skip
 _DET = {"a", "an", "the", "this", "that", "these", "those", "its", "his", "her", "their", "my",
         "your", "our", "some"}  # fmt: skip
 _CONJ = {"and", "then", "while", "before", "after", "as", "until", "but", "so"}
