@@ -31,6 +31,10 @@ class Scene:
     params: Mapping[str, Any]
     root: Path
     source: Path | None = None
+    # True: ``params`` are only what the pipeline's prelude nodes read (a text prompt,
+    # backend settings); the build runs the prelude first and the pipeline's ``expand``
+    # hook turns its artifacts into the full parameters (see ``Pipeline.prelude``).
+    expand: bool = False
 
     def describe(self) -> str:
         return f"scene {self.name!r}" + (f" ({self.source})" if self.source else "")
@@ -47,6 +51,8 @@ class SceneFailure:
 
 # (path, defaults, overrides) -> Scene; overrides win over the file, the file over defaults.
 SceneLoader = Callable[[Path, Mapping[str, Any], Mapping[str, Any]], Scene]
+# (scene with expand=True, {prelude stage: its artifact}) -> the scene with full params.
+ExpandHook = Callable[[Scene, Mapping[str, Any]], Scene]
 
 
 def read_mapping(path: Path) -> dict[str, Any]:
@@ -116,12 +122,24 @@ def lookup(params: Mapping[str, Any], dotted: str) -> Any:
 
 @dataclass(frozen=True)
 class Pipeline:
-    """An ordered set of nodes whose inputs come earlier, plus the scene loader."""
+    """An ordered set of nodes whose inputs come earlier, plus the scene loader.
+
+    ``prelude`` names leading nodes that turn a scene's *given* parameters into the
+    rest of them (the text ``plan``): for a scene with ``expand=True`` the build runs
+    the prelude first, then ``expand(scene, {stage: artifact})`` returns the scene with
+    its full parameter mapping, and the other nodes are keyed on that mapping's slices
+    (never on the prelude artifact's key unless they declare it as an input).
+    """
 
     name: str
     nodes: Sequence[Node]
     load_scene: SceneLoader = load_scene_file
     doc: str = ""
+    prelude: Sequence[str] = ()
+    expand: ExpandHook | None = None
+    # (text, defaults, overrides, root) -> Scene: a prompt given instead of a scene file
+    # (``cp4d run "TEXT"``, a dataset's ``prompts:``); None: the pipeline takes no prompts.
+    load_prompt: Callable[..., Scene] | None = None
     _by_name: dict[str, Node] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -137,7 +155,21 @@ class Pipeline:
                     )
             seen[n.name] = n
         object.__setattr__(self, "nodes", tuple(self.nodes))
+        object.__setattr__(self, "prelude", tuple(self.prelude))
         self._by_name.update(seen)
+        lead = self.stages[: len(self.prelude)]
+        if set(self.prelude) != set(lead):
+            raise ValueError(
+                f"pipeline {self.name!r}: prelude {list(self.prelude)} must name the first "
+                f"node(s) of the pipeline (it starts with {list(lead)})"
+            )
+        for n in self.nodes:
+            if n.name in self.prelude and any(u not in self.prelude for u in n.inputs.values()):
+                raise ValueError(
+                    f"pipeline {self.name!r}: prelude node {n.name!r} reads a later node"
+                )
+        if self.prelude and self.expand is None:
+            raise ValueError(f"pipeline {self.name!r}: a prelude needs an expand hook")
 
     @property
     def stages(self) -> tuple[str, ...]:
@@ -184,7 +216,7 @@ def load_pipeline(spec: str | None = None) -> Pipeline:
     return obj
 
 
-_DATASET_KEYS = {"name", "defaults", "scenes"}
+_DATASET_KEYS = {"name", "defaults", "scenes", "prompts"}
 
 
 def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFailure], str]:
@@ -204,13 +236,27 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     defaults = data.get("defaults") or {}
     if not isinstance(defaults, dict):
         raise ConfigError(f"{path}: 'defaults' must be a mapping")
-    entries = data.get("scenes")
-    if not isinstance(entries, list) or not entries:
-        raise ConfigError(f"{path}: 'scenes' must be a non-empty list of scene files")
+    entries = list(data.get("scenes") or []) + [
+        p if isinstance(p, dict) else {"prompt": p} for p in data.get("prompts") or []
+    ]
+    if not entries or not isinstance(data.get("scenes") or [], list):
+        raise ConfigError(
+            f"{path}: 'scenes' must be a non-empty list of scene files (or give 'prompts', "
+            "a list of sentences)"
+        )
     out: list[Scene | SceneFailure] = []
     names: dict[str, Path] = {}
     for i, entry in enumerate(entries):
         overrides: Mapping[str, Any] = {}
+        if isinstance(entry, dict) and "prompt" in entry:
+            scene = _dataset_prompt(path, i, entry, defaults, pipeline)
+            if scene.name in names:
+                raise ConfigError(
+                    f"{path}: scene name {scene.name!r} is used twice; give one a 'name'"
+                )
+            names[scene.name] = path
+            out.append(scene)
+            continue
         if isinstance(entry, dict):
             if set(entry) - {"file", "overrides"} or "file" not in entry:
                 raise ConfigError(f"{path}: scenes[{i}] must be a path or {{file, overrides}}")
@@ -232,3 +278,24 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
         names[scene.name] = scene_path
         out.append(scene)
     return out, str(data.get("name", path.stem))
+
+
+def _dataset_prompt(path: Path, i: int, entry: Mapping[str, Any], defaults, pipeline: Pipeline):
+    """A dataset entry ``{prompt: TEXT, name?, overrides?}`` (or a string under ``prompts``)."""
+    if pipeline.load_prompt is None:
+        raise ConfigError(
+            f"{path}: entry {i} is a prompt, but pipeline {pipeline.name!r} takes none"
+        )
+    extra = set(entry) - {"prompt", "name", "overrides"}
+    if extra or not isinstance(entry["prompt"], str):
+        raise ConfigError(
+            f"{path}: entry {i}: a prompt entry is {{prompt: TEXT, name?, overrides?}} (got {dict(entry)!r})"
+        )
+    over = dict(entry.get("overrides") or {})
+    if entry.get("name"):
+        over["name"] = entry["name"]
+    try:
+        return pipeline.load_prompt(entry["prompt"], defaults, over, path.parent)
+    except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
+        name = entry.get("name") or f"prompt-{i}"
+        return SceneFailure(name, path, exc)

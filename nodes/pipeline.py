@@ -7,19 +7,23 @@ project's default once ``cp4d_graph/defaults.py`` names it.
 from __future__ import annotations
 
 from cp4d_graph.pipeline import Pipeline
-from cp4d_graph.scene.params import engine_scene
+from cp4d_graph.scene.params import engine_scene, prompt_scene
 from nodes.compose import compose
 from nodes.lift import lift
 from nodes.metrics import metrics
+from nodes.plan import expand, plan
 from nodes.refine import refine
 from nodes.render import render_node
 from nodes.simulate import simulate
 
 PIPELINE = Pipeline(
     "cp4d",
-    [lift, refine, simulate, compose, render_node, metrics],
+    [plan, lift, refine, simulate, compose, render_node, metrics],
     load_scene=engine_scene,
-    doc="scene file -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics",
+    doc="[prompt -> plan ->] scene -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics",
+    prelude=("plan",),
+    expand=expand,
+    load_prompt=prompt_scene,
 )
 
 
