@@ -227,19 +227,29 @@ def _cmd_status(args) -> int:
             print(f"{name}: not built")
             failed += 1
             continue
-        failed += rec["status"] != "ok"
-        print(
-            f"{name}: {rec['status']}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})"
-        )
+        # An ok stage whose artifact is gone (deleted manifest, removed folder) is not ok.
+        for st in rec["stages"].values():
+            if st["status"] == "ok" and not store.has(st["node"], st["key"]):
+                st["status"], st["stale"] = "missing", "artifact not in the store; rebuild"
+        status = rec["status"]
+        if not rec["stages"] and not rec.get("error"):
+            status = "empty (no stage recorded; rebuild)"
+        elif any(st["status"] == "missing" for st in rec["stages"].values()):
+            status = "incomplete"
+        failed += status != "ok"
+        print(f"{name}: {status}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})")
         if rec.get("error"):
             e = rec["error"]
-            print(f"  {e['node']}: {e['type']}: {e['message']}")
+            print(f"  {e.get('node')}: {e.get('type')}: {e.get('message')}")
         for stage, st in rec["stages"].items():
-            if not (args.stages or args.explain or args.scenes or st["status"] == "failed"):
-                continue  # the overview: one line per scene, plus what failed
+            shown = args.stages or args.explain or args.scenes or st["status"] != "ok"
+            if not shown:
+                continue  # the overview: one line per scene, plus what is not ok
             key = (st["key"] or "-")[:12]
             line = f"  {stage:<16} {st['status']:<8} {key}"
-            if st.get("error"):
+            if st.get("stale"):
+                line += f"  {st['stale']}"
+            elif st.get("error"):
                 e = st["error"]
                 where = "".join(
                     f" {f}={e[f]}" for f in ("frame", "object", "particle", "body") if f in e
@@ -269,6 +279,9 @@ def _cmd_show(args) -> int:
         )
         return EXIT_USAGE
     stages = rec["stages"]
+    if not stages:
+        print(f"cp4d: scene {args.scene!r} has no stage recorded in {store.url}; rebuild it")
+        return EXIT_FAILED
     if args.stage:
         if args.stage not in stages:
             print(
@@ -280,7 +293,7 @@ def _cmd_show(args) -> int:
     for stage, st in stages.items():
         print(f"== {args.scene} / {stage}: {st['status']}  {st['node']}/{st['key']}")
         if st["status"] != "ok":
-            print(json.dumps(st.get("error"), indent=1))
+            print(st.get("stale") or json.dumps(st.get("error"), indent=1))
             continue
         ds = store.open(st["node"], st["key"])
         meta = dict(ds.attrs.get("cp4d", {}))
@@ -306,6 +319,7 @@ def _cmd_gc(args) -> int:
         for a in store.artifacts()
         if (a.node, a.key) not in refs
     ]
+    doomed += [("incomplete", a.path, f"{a.node}/{a.key}") for a in store.incomplete()]
     doomed += [("temporary", p, str(p.relative_to(store.root))) for p in store.stale_temporaries()]
     doomed += [("quarantined", p, str(p.relative_to(store.root))) for p in store.quarantined()]
     for kind, path, label in doomed:

@@ -23,7 +23,7 @@ from solvers.errors import ConfigError
 
 from .contract import _MISSING, Artifact, Node, NodeContext
 from .events import CacheEvent, EventKind, MissReason, explain_miss
-from .index import StageRecord, StageStatus, read_index, update_index
+from .index import StageRecord, StageStatus, check_scene_name, read_index, update_index
 from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
 from .pipeline import Pipeline, Scene, SceneFailure, lookup
 from .store import (
@@ -304,13 +304,7 @@ def plan(
     numba_threads: int = 1,
 ) -> Plan:
     """Resolve keys for the culled (scene x node) set; hits get no task."""
-    names = {s.name for s in scenes}
-    for name in names:
-        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-            raise ConfigError(
-                f"scene name {name!r}: must be a non-empty string without '/' that does not "
-                "start with '.' (it names the scene's index file)"
-            )
+    names = {check_scene_name(s.name) for s in scenes}
     if only:
         unknown = sorted(set(only) - names)
         if unknown:

@@ -30,6 +30,31 @@ class StageStatus(StrEnum):
     """The node raised; ``error`` holds type, message and node."""
     SKIPPED = "skipped"
     """Not run because an input failed."""
+    STALE = "stale"
+    """Built from inputs that have since been rebuilt (a later ``--until`` build changed
+    an upstream stage): never returned as current; the next full build recomputes it."""
+
+
+# Scene names become file names (``_index/<scene>.json``, lock files): no separators, no
+# control characters, no leading dot, and short enough for any filesystem's 255 bytes.
+MAX_NAME_BYTES = 200
+
+
+def check_scene_name(name: object) -> str:
+    """``name`` if it can name a scene's index file inside the store, else ConfigError."""
+    bad = None
+    if not isinstance(name, str) or not name:
+        bad = "must be a non-empty string"
+    elif name.startswith("."):
+        bad = "must not start with '.'"
+    elif any(c in name for c in "/\\") or any(ord(c) < 32 or ord(c) == 127 for c in name):
+        bad = "must not contain '/', '\\' or control characters (newlines included)"
+    elif len(name.encode("utf-8")) > MAX_NAME_BYTES:
+        bad = f"must be at most {MAX_NAME_BYTES} bytes long"
+    if bad:
+        shown = repr(name) if len(repr(name)) <= 80 else repr(name)[:77] + "..."
+        raise ConfigError(f"scene name {shown}: {bad} (it names the scene's index file)")
+    return name
 
 
 @dataclass
@@ -61,19 +86,36 @@ def read_index(store: ArtifactStore, scene: str) -> dict[str, Any] | None:
     ``<scene>.json.unreadable`` with a warning, and the scene counts as not built: its
     artifacts are still there, so the next build resolves it again from cache hits.
     """
-    rel = f"{INDEX_DIR}/{scene}.json"
+    rel = f"{INDEX_DIR}/{check_scene_name(scene)}.json"
     text = store.read_text(rel)
     if text is None:
         return None
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
+        record = json.loads(text)
+        _check_record(record)
+    except ValueError as exc:  # JSONDecodeError included
         store.write_text(f"{rel}.unreadable", text)
         print(
             f"cp4d: warning: index of scene {scene!r} is unreadable ({exc}); kept as {rel}.unreadable",
             file=sys.stderr,
         )
         return None
+    record.setdefault("scene", scene)
+    record.setdefault("stages", {})
+    record.setdefault("status", scene_status(record))
+    return record
+
+
+def _check_record(record: Any) -> None:
+    """The shape readers rely on (a mapping of stage records with node, key and status)."""
+    if not isinstance(record, dict):
+        raise ValueError(f"the top level is a {type(record).__name__}, not a mapping")
+    stages = record.get("stages", {})
+    if not isinstance(stages, dict):
+        raise ValueError("'stages' is not a mapping")
+    for name, st in stages.items():
+        if not isinstance(st, dict) or not {"node", "key", "status"} <= set(st):
+            raise ValueError(f"stage {name!r} lacks node/key/status")
 
 
 def scenes(store: ArtifactStore) -> list[str]:
@@ -84,8 +126,34 @@ def scene_status(record: Mapping[str, Any]) -> str:
     """``ok``, or ``failed`` when loading or any stage failed or was skipped."""
     if record.get("error"):
         return "failed"
-    bad = [s for s in record.get("stages", {}).values() if s["status"] != StageStatus.OK.value]
+    failed = (StageStatus.FAILED.value, StageStatus.SKIPPED.value)
+    bad = [s for s in record.get("stages", {}).values() if s.get("status") in failed]
     return "failed" if bad else "ok"
+
+
+def mark_stale(stages: dict[str, dict[str, Any]]) -> None:
+    """Mark ``ok`` stages whose recorded input keys are not the keys of the scene's current
+    ``ok`` stages as ``stale`` (in place), until nothing changes: a stage built from an
+    older version of its inputs is never paired with the newer ones."""
+    changed = True
+    while changed:
+        changed = False
+        current = {
+            st["key"] for st in stages.values() if st["key"] and st["status"] == StageStatus.OK
+        }
+        for st in stages.values():
+            if st["status"] != StageStatus.OK:
+                continue
+            inputs = (st.get("parts") or {}).get("inputs") or {}
+            old = {arg: k for arg, k in inputs.items() if k not in current}
+            if old:
+                arg, k = next(iter(old.items()))
+                st["status"] = StageStatus.STALE.value
+                st["stale"] = (
+                    f"built from input {arg!r} at key {str(k)[:12]}, which is no longer the "
+                    "scene's current one (a later build changed it); rebuild to refresh"
+                )
+                changed = True
 
 
 def update_index(
@@ -98,6 +166,7 @@ def update_index(
     error: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Merge this build's stage records into the scene's index (other stages are kept)."""
+    check_scene_name(scene)
     with store.lock(f"index-{scene}"):
         record = read_index(store, scene) or {"scene": scene, "stages": {}}
         record.update(
@@ -109,6 +178,7 @@ def update_index(
         if error is None:
             for name, st in stages.items():
                 record["stages"][name] = st.to_json()
+            mark_stale(record["stages"])
         record["status"] = scene_status(record)
         store.write_text(f"{INDEX_DIR}/{scene}.json", json.dumps(record, indent=1))
     return record
@@ -127,7 +197,7 @@ def referenced(store: ArtifactStore) -> set[tuple[str, str]]:
                 f"index of scene {name!r} is unreadable ({exc}); rebuild that scene (or "
                 f"remove {INDEX_DIR}/{name}.json) before collecting garbage"
             ) from exc
-        for st in rec.get("stages", {}).values():
-            if st.get("key"):
+        for st in rec.get("stages", {}).values() if isinstance(rec, dict) else ():
+            if st.get("key") and st.get("status") != StageStatus.STALE:
                 out.add((st["node"], st["key"]))
     return out

@@ -19,6 +19,7 @@ from typing import Any
 from solvers.errors import ConfigError
 
 from .contract import _MISSING, Node
+from .index import check_scene_name
 
 PIPELINE_ENV = "CP4D_PIPELINE"
 
@@ -51,20 +52,22 @@ SceneLoader = Callable[[Path, Mapping[str, Any], Mapping[str, Any]], Scene]
 
 def read_mapping(path: Path) -> dict[str, Any]:
     """Read a YAML or JSON file whose top level is a mapping (clear error otherwise)."""
+    from .scene.marks import YamlSyntaxError, load_marked, read_text_file
+
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from exc
-    try:
-        if path.suffix.lower() == ".json":
+        # The same limits as scene files: a missing file, a directory, binary data, an
+        # alias bomb or absurd nesting is a clear error, never a traceback or a hang.
+        text = read_text_file(path, "file")
+        if path.suffix.lower() != ".json":
+            data = load_marked(text, str(path)).value
+    except YamlSyntaxError as exc:
+        raise ConfigError(str(exc)) from None
+    if path.suffix.lower() == ".json":
+        try:
             data = json.loads(text)
-        else:
-            import yaml
-
-            data = yaml.safe_load(text)
-    except Exception as exc:  # noqa: BLE001 - parser errors vary; report them with the file
-        raise ConfigError(f"{path}: not valid {path.suffix[1:] or 'YAML'}: {exc}") from exc
+        except (ValueError, RecursionError) as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -96,8 +99,10 @@ def load_scene_file(
     path = Path(path).resolve()
     params = deep_merge(deep_merge(defaults or {}, read_mapping(path)), overrides or {})
     name = params.pop("name", path.stem)
-    if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-        raise ConfigError(f"{path}: field 'name' must be a non-empty string without '/'")
+    try:
+        check_scene_name(name)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: field 'name': {exc}") from None
     return Scene(name=name, params=params, root=path.parent, source=path)
 
 
@@ -210,25 +215,46 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     out: list[Scene | SceneFailure] = []
     names: dict[str, Path] = {}
     for i, entry in enumerate(entries):
-        overrides: Mapping[str, Any] = {}
-        if isinstance(entry, dict):
-            if set(entry) - {"file", "overrides"} or "file" not in entry:
-                raise ConfigError(f"{path}: scenes[{i}] must be a path or {{file, overrides}}")
-            overrides = entry.get("overrides") or {}
-            entry = entry["file"]
-        if not isinstance(entry, str):
-            raise ConfigError(f"{path}: scenes[{i}] must be a path string, got {entry!r}")
-        scene_path = (path.parent / entry).resolve()
-        try:
-            scene: Scene | SceneFailure = pipeline.load_scene(scene_path, defaults, overrides)
-        except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
-            name = overrides.get("name") if isinstance(overrides.get("name"), str) else None
-            scene = SceneFailure(name or scene_path.stem, scene_path, exc)
+        # A bad entry is a failed scene of its own: it never stops the others.
+        scene = _dataset_entry(path, i, entry, defaults, pipeline)
         if scene.name in names:
-            raise ConfigError(
+            err = ConfigError(
                 f"{path}: scene name {scene.name!r} is used by both {names[scene.name]} and "
-                f"{scene_path}; give one of them another 'name'"
+                f"{scene.source}; give one of them another 'name'"
             )
-        names[scene.name] = scene_path
+            scene = SceneFailure(f"scenes[{i}]", scene.source or path, err)
+        names[scene.name] = scene.source or path
         out.append(scene)
     return out, str(data.get("name", path.stem))
+
+
+def _dataset_entry(
+    path: Path, i: int, entry: Any, defaults: Mapping[str, Any], pipeline: Pipeline
+) -> Scene | SceneFailure:
+    """Load the dataset's ``scenes[i]``; any problem becomes a :class:`SceneFailure`."""
+    overrides: Any = {}
+    if isinstance(entry, dict):
+        if set(entry) - {"file", "overrides"} or "file" not in entry:
+            err = ConfigError(f"{path}: scenes[{i}] must be a path or {{file, overrides}}")
+            return SceneFailure(f"scenes[{i}]", path, err)
+        overrides = entry.get("overrides") or {}
+        entry = entry["file"]
+    if not isinstance(entry, str) or not isinstance(overrides, dict):
+        err = ConfigError(
+            f"{path}: scenes[{i}] must be a path string with optional overrides (a mapping), "
+            f"got {str(entry)[:60]!r}"
+        )
+        return SceneFailure(f"scenes[{i}]", path, err)
+    scene_path = (path.parent / entry).resolve()
+    try:
+        scene = pipeline.load_scene(scene_path, defaults, overrides)
+        check_scene_name(scene.name)
+        return scene
+    except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
+        name = overrides.get("name") if isinstance(overrides.get("name"), str) else None
+        name = name or scene_path.stem
+        try:
+            check_scene_name(name)
+        except ConfigError:
+            name = f"scenes[{i}]"  # the stem cannot name an index file
+        return SceneFailure(name, scene_path, exc)

@@ -287,6 +287,41 @@ class ArtifactStore:
         """Is there a committed artifact? (one stat; reads no data)"""
         return (self.root / node / key / MANIFEST).is_file()
 
+    def committed(self, node: str, key: str) -> bool:
+        """Is there an artifact whose manifest parses and names this key? (reads the
+        manifest, not the data: stricter than :meth:`has`, used when publishing)."""
+        try:
+            man = self.manifest(node, key)
+        except (MissingArtifactError, OSError, ValueError):
+            return False
+        return isinstance(man, dict) and man.get("key") == key and "files" in man
+
+    def incomplete(self) -> list[ArtifactRef]:
+        """Artifact folders with no manifest (not temporaries): never read, never
+        committed; the next build of that key moves them aside, ``gc`` removes them."""
+        out = []
+        for node in self._node_dirs():
+            for kd in self._key_dirs(node):
+                if not self.has(node, kd):
+                    out.append(ArtifactRef(node, kd, self.path(node, kd)))
+        return out
+
+    def _node_dirs(self) -> list[str]:
+        if not self.root.is_dir():
+            return []
+        return sorted(
+            nd.name
+            for nd in self.root.iterdir()
+            if nd.is_dir() and not nd.name.startswith(("_", "."))
+        )
+
+    def _key_dirs(self, node: str) -> list[str]:
+        return sorted(
+            kd.name
+            for kd in (self.root / node).iterdir()
+            if kd.is_dir() and not kd.name.startswith(".")
+        )
+
     def manifest(self, node: str, key: str) -> dict[str, Any]:
         try:
             return json.loads((self.path(node, key) / MANIFEST).read_text())
@@ -344,16 +379,12 @@ class ArtifactStore:
 
     def artifacts(self) -> list[ArtifactRef]:
         """Every committed artifact in the store."""
-        out = []
-        if not self.root.is_dir():
-            return out
-        for nd in sorted(self.root.iterdir()):
-            if not nd.is_dir() or nd.name.startswith(("_", ".")):
-                continue
-            for kd in sorted(nd.iterdir()):
-                if kd.is_dir() and not kd.name.startswith(".") and (kd / MANIFEST).is_file():
-                    out.append(ArtifactRef(nd.name, kd.name, kd))
-        return out
+        return [
+            ArtifactRef(node, key, self.path(node, key))
+            for node in self._node_dirs()
+            for key in self._key_dirs(node)
+            if self.has(node, key)
+        ]
 
     def stale_temporaries(self, max_age_s: float = 86400.0) -> list[Path]:
         """Temporaries of dead writers (same host, pid gone) or older than ``max_age_s``."""
@@ -405,13 +436,20 @@ class ArtifactStore:
         """
         try:
             group = write_group(staging / "group", node, key, dataset, provenance, files_dir)
-            try:
-                os.rename(group, self.path(node, key))
-            except OSError as exc:
-                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
-                    raise
-                return False
-            return True
+            for _attempt in range(3):
+                try:
+                    os.rename(group, self.path(node, key))
+                    return True
+                except OSError as exc:
+                    if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                        raise
+                if self.committed(node, key):
+                    return False  # another writer published first: keep theirs
+                # A folder without a valid manifest (an interrupted ``rm -rf``, a partial
+                # copy) is not an artifact: move it aside and publish ours, or the key
+                # could never heal (every rerun would find the folder and give up).
+                self.quarantine(node, key, "no valid manifest (incomplete folder); replaced")
+            raise OSError(f"{node}/{key}: could not publish (the folder keeps reappearing)")
         finally:
             shutil.rmtree(staging, ignore_errors=True)
 
@@ -561,6 +599,9 @@ class FsspecArtifactStore(ArtifactStore):
                 if not key.startswith(".") and self.has(node, key):
                     out.append(ArtifactRef(node, key, self.path(node, key)))
         return out
+
+    def incomplete(self) -> list[ArtifactRef]:
+        return []  # here a group without a manifest is an unfinished upload: see below
 
     def stale_temporaries(self, max_age_s: float = 86400.0) -> list[PurePosixPath]:  # type: ignore[override]
         """Groups whose upload never finished (no manifest)."""

@@ -86,8 +86,9 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
     kind = "procedural"
     if background is not None and background.get("splats"):
         from cp4d_graph.splats import read_splats
+        from nodes.shapes import asset_path
 
-        parts.append(_plain(read_splats(background["splats"]["path"])))
+        parts.append(_plain(read_splats(asset_path(background["splats"], ctx.scene_dir))))
         kind = "user PLY"
     elif look is not None and look["texture"] != "none":
         size = look["size"] or max(12.0, 8.0 * 2 * radius)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cp4d_graph.contract import node
-from nodes.shapes import primitive_size, shape_from_params
+from nodes.shapes import primitive_size, shape_from_params, with_asset_paths
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
@@ -128,6 +128,7 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
     import xarray as xr
 
     rng = ctx.rng()
+    geometry = with_asset_paths(geometry, ctx.scene_dir)
     spacing = particle_spacings(objects, geometry, cells_across, ppc, particles_across)
     g_parts, g_obj = [], []
     p_parts: list[tuple] = []

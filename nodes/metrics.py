@@ -10,11 +10,16 @@ colliders), so they are the same whichever solver produced the frames:
 - ``max_penetration``: deepest point of any particle inside the ground, a static collider
   or a rigid body (posed per frame), and the rigid solver's own contact depth.
 - ``volume_change(object)``: max_t |sum V0 det F / V0 - 1| for MPM objects.
+- ``volume_loss(object)``: max_t (1 - mean det F) for MPM objects, at ``volume_loss_frame``;
+  ``min_det_F(object)`` at ``min_det_F_frame``. A loss beyond ``VOLUME_LOSS_MAX`` or an
+  inverted element (det F <= 0) is a flag (``attrs["flags"]``, naming object and frame).
 - ``momentum_error``: relative deviation of the total momentum from P(0) + M g t over the
   frames before any object comes within ``contact_margin`` of the ground or a static
   collider, i.e. where no external force but gravity acts (NaN when there are none).
-- ``substeps_<solver>``, ``wall_time_s``, ``peak_rss_bytes`` of the simulation.
-- ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing).
+- ``substeps_<solver>`` of the simulation. Its ``wall_time_s`` and ``peak_rss_bytes`` are
+  measurements, not functions of the key: they are in ``attrs`` (provenance), not data.
+- ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing),
+  no flag.
 """
 
 from __future__ import annotations
@@ -25,14 +30,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cp4d_graph.contract import node
+from nodes.shapes import with_asset_paths
 from nodes.world import static_colliders
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: volume-loss / inversion flags; timings moved to attrs
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
+# A solid that keeps its material keeps its volume to a few percent (impacts, waves); a
+# tenth lost is a collapse (a soft solid that cannot carry its own weight).
+VOLUME_LOSS_MAX = 0.10
 
 
 def _meta(ds: xr.Dataset) -> dict:
@@ -62,6 +71,7 @@ def metrics(
     import xarray as xr
 
     sim = simulate
+    geometry = with_asset_paths(geometry, ctx.scene_dir)
     g = np.asarray(gravity, dtype=float)
     mass = sim["mass"].values
     dyn = np.isfinite(mass)
@@ -109,6 +119,10 @@ def metrics(
         pen = max(pen, float(np.nanmax(sim["rigid_max_penetration"].values)))
     # Volume change of MPM objects.
     vol = np.full(len(objects), np.nan)
+    loss, loss_frame = np.full(len(objects), np.nan), np.full(len(objects), -1)
+    jmin, jmin_frame = np.full(len(objects), np.nan), np.full(len(objects), -1)
+    flags: list[str] = []
+    times = sim["time"].values
     if "F" in sim:
         J = np.linalg.det(sim["F"].values.astype(np.float64))
         owner = sim["particle_object"].values
@@ -116,6 +130,15 @@ def metrics(
             if s == "mpm":
                 Jj = J[:, owner == j]
                 vol[j] = float(np.nanmax(np.abs(Jj.mean(axis=1) - 1.0)))
+                lost = 1.0 - Jj.mean(axis=1)
+                loss_frame[j] = int(np.nanargmax(lost))
+                loss[j] = float(lost[loss_frame[j]])
+                per_frame = Jj.min(axis=1)
+                jmin_frame[j] = int(np.nanargmin(per_frame))
+                jmin[j] = float(per_frame[jmin_frame[j]])
+                flags += _volume_flags(
+                    objects[j], loss[j], loss_frame[j], jmin[j], jmin_frame[j], times
+                )
     # Momentum error in free flight (before any external contact).
     mom = _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g)
     nan_free = _nan_free(sim, dyn)
@@ -132,22 +155,21 @@ def metrics(
         "energy_gain": ((), gain),
         "max_penetration": ((), pen, {"units": "m"}),
         "volume_change": (("object",), vol),
+        "volume_loss": (("object",), loss, {"long_name": "max_t (1 - mean det F) (MPM)"}),
+        "volume_loss_frame": (("object",), loss_frame, {"long_name": "frame of volume_loss"}),
+        "min_det_F": (("object",), jmin, {"long_name": "min over particles and frames of det F"}),
+        "min_det_F_frame": (("object",), jmin_frame, {"long_name": "frame of min_det_F"}),
         "momentum_error": ((), mom),
         "nan_free": ((), nan_free),
         # An emitter injects energy: the energy test does not apply to such scenes.
         "valid": (
             (),
-            bool(nan_free and (emitting or gain <= ENERGY_GAIN_MAX) and pen <= pen_limit),
-        ),
-        "wall_time_s": (
-            (),
-            float(eng.get("wall_time_s", meta.get("wall_time_s", np.nan))),
-            {"units": "s"},
-        ),
-        "peak_rss_bytes": (
-            (),
-            float(eng.get("peak_rss_bytes", meta.get("peak_rss_bytes", np.nan))),
-            {"units": "B", "long_name": "peak resident memory of the process that ran simulate"},
+            bool(
+                nan_free
+                and (emitting or gain <= ENERGY_GAIN_MAX)
+                and pen <= pen_limit
+                and not flags
+            ),
         ),
     }
     for v in sim.data_vars:
@@ -155,9 +177,36 @@ def metrics(
             data[v] = ((), int(sim[v].values.sum()))
     ds = xr.Dataset(data, coords={"object": list(objects), "time": sim["time"].values})
     ds.attrs["thresholds"] = json.dumps(
-        {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
+        {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit, "volume_loss": VOLUME_LOSS_MAX}
+    )
+    ds.attrs["flags"] = json.dumps(flags)
+    # Measurements of the run that produced simulate (they differ on every recompute, so
+    # they are provenance, never data under the key).
+    ds.attrs["simulate_wall_time_s"] = float(
+        eng.get("wall_time_s", meta.get("wall_time_s", np.nan))
+    )
+    ds.attrs["simulate_peak_rss_bytes"] = float(
+        eng.get("peak_rss_bytes", meta.get("peak_rss_bytes", np.nan))
     )
     return ds
+
+
+def _volume_flags(name, loss, loss_frame, jmin, jmin_frame, times) -> list[str]:
+    """Messages for a collapsed or inverted MPM object (each names object and frame)."""
+    out = []
+    if jmin <= 0:
+        out.append(
+            f"object {name!r}: inverted elements (det F = {jmin:.3g}) at frame {jmin_frame} "
+            f"(t = {times[jmin_frame]:.3g} s)"
+        )
+    if loss > VOLUME_LOSS_MAX:
+        out.append(
+            f"object {name!r}: loses {100 * loss:.0f}% of its volume at frame {loss_frame} "
+            f"(t = {times[loss_frame]:.3g} s), beyond {100 * VOLUME_LOSS_MAX:.0f}%: the material "
+            f"cannot carry its load (min det F = {jmin:.3g} at frame {jmin_frame}); raise E or nu, "
+            "or use model: neo_hookean"
+        )
+    return out
 
 
 def _nan_free(sim: xr.Dataset, dyn: np.ndarray) -> bool:

@@ -14,10 +14,34 @@ from nodes.metrics import metrics
 from nodes.render import render_node
 from nodes.simulate import simulate
 
+
+def load_spine_scene(path, defaults=None, overrides=None):
+    """The spine's scene loader: ``engine_scene`` (validation with file lines), then the
+    checks that need the solvers' rules but no work: an MPM object too stiff for its
+    preset's substep budget is bad input (``SceneError``, exit 2), found before any node
+    runs rather than inside ``simulate``."""
+    from cp4d_graph.scene.load import SceneError, SceneIssue
+    from cp4d_graph.scene.marks import load_marked_file
+    from nodes.runs import mpm_stiffness_problems
+
+    scene = engine_scene(path, defaults, overrides)
+    problems = mpm_stiffness_problems(scene.params, scene.root)
+    if problems:
+        marked = load_marked_file(scene.source)
+        names = list(scene.params["objects"])
+        issues = []
+        for name, msg in problems:
+            at = ("objects", names.index(name), "material", "E")
+            line = marked.key_lines.get(at) or marked.line(at)
+            issues.append(SceneIssue(str(scene.source), line, f"objects[{at[1]}].material.E", msg))
+        raise SceneError(issues)
+    return scene
+
+
 PIPELINE = Pipeline(
     "cp4d",
     [lift, simulate, compose, render_node, metrics],
-    load_scene=engine_scene,
+    load_scene=load_spine_scene,
     doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
 )
 

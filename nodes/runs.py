@@ -16,7 +16,7 @@ import numpy as np
 
 from nodes.shapes import shape_from_params
 from nodes.world import place
-from solvers.errors import ConfigError
+from solvers.errors import ConfigError, SimulationError
 
 
 @dataclass
@@ -397,6 +397,45 @@ def mpm_material(m: dict[str, Any], name: str):
     raise ConfigError(f"object {name!r}: material kind {kind!r} is not an MPM material")
 
 
+def mpm_preset(preset: str, settings: dict[str, Any]):
+    """The solver preset named by the scene, with the scene's ``settings.mpm`` on top."""
+    import solvers.mpm as M
+
+    names_map = {"cells_across": "cells_across", "particles_per_cell_axis": "ppc", "cfl": "cfl",
+                 "substep_budget": "max_substeps"}  # fmt: skip
+    return M.PRESETS[preset].with_(
+        **{names_map[k]: settings[k] for k in names_map if k in settings}
+    )
+
+
+def mpm_stiffness_problems(params: dict[str, Any], root) -> list[tuple[str, str]]:
+    """``(object, message)`` for every MPM object too stiff for its preset's substep
+    budget, from the scene's parameters alone (no lift, no solver): an infeasible scene
+    is bad input, reported when the scene loads. dx is lift's rule (the smallest MPM
+    object's smallest extent / cells_across, nodes/lift.py); the solver plans from the
+    lifted particles, whose extent is a little smaller, so a scene within a few percent
+    of the budget can still stop in simulate's own check."""
+    from nodes.lift import particle_spacings
+    from nodes.shapes import with_asset_paths
+    from solvers.mpm.simulator import wave_budget_message, wave_substeps
+
+    objects, geometry, materials = params["objects"], params["geometry"], params["materials"]
+    mpm = [n for n in objects if geometry[n]["solver"] == "mpm"]
+    if not mpm:
+        return []
+    settings = params["settings"]
+    preset = mpm_preset(params["preset"]["simulate"], settings["mpm"])
+    spacing = particle_spacings(objects, with_asset_paths(geometry, root), preset.cells_across,
+                                preset.ppc, settings["pbd"]["particles_across"])  # fmt: skip
+    fps = float(params["time"]["fps"])
+    out = []
+    for n in mpm:
+        m, dx = mpm_material(materials[n], n), spacing[n] * preset.ppc
+        if wave_substeps(m.wave_speed, dx, fps, preset) > preset.max_substeps:
+            out.append((n, wave_budget_message(n, m, dx, fps, preset)))
+    return out
+
+
 def plan_mpm(names, lift, initial, materials, colliders, gravity, n_frames, fps, preset, settings):
     """A planned MPMSimulator over every MPM object (one grid: they interact)."""
     import solvers.mpm as M
@@ -424,10 +463,7 @@ def plan_mpm(names, lift, initial, materials, colliders, gravity, n_frames, fps,
                 velocity=v,
             )
         )
-    names_map = {"cells_across": "cells_across", "particles_per_cell_axis": "ppc", "cfl": "cfl",
-                 "substep_budget": "max_substeps"}  # fmt: skip
-    base = M.PRESETS[preset]
-    p = base.with_(**{names_map[k]: settings[k] for k in names_map if k in settings})
+    p = mpm_preset(preset, settings)
     sim = M.MPMSimulator(objs, preset=p, colliders=None if colliders.is_empty else colliders,
                          gravity=tuple(gravity), fps=fps, duration=(n_frames - 1) / fps)  # fmt: skip
     # Particle masses as the solver sees them: rho * V0 per particle.
@@ -445,10 +481,30 @@ def mpm_frame(sim, out_x, out_v, out_F, diag, store) -> None:
     store["x"].append(np.array(out_x, dtype=np.float64, copy=True))
     store["v"].append(np.array(out_v, dtype=np.float64, copy=True))
     store["F"].append(np.array(out_F, dtype=np.float32, copy=True))
+    _check_not_inverted(sim, store["F"][-1])
     store["substeps"].append(int(diag.get("substeps", 0)))
     for k, key in (("mpm_elastic_energy", "elastic_energy"), ("mpm_J_min", "J_min"), ("mpm_J_max", "J_max"),
                    ("mpm_max_cfl", "max_cfl")):  # fmt: skip
         store[k].append(float(diag.get(key, np.nan)))
+
+
+def _check_not_inverted(sim, F32: np.ndarray) -> None:
+    """det F <= 0 (an element turned inside out, or crushed to nothing) is numerical
+    failure, never data: render would have to deform a Gaussian by it. Checked on the
+    float32 F that is stored, i.e. exactly what downstream nodes read."""
+    J = np.linalg.det(F32.astype(np.float64))
+    bad = np.flatnonzero(~(J > 0))  # NaN counts as bad
+    if len(bad):
+        p = int(bad[0])
+        raise SimulationError(
+            f"MPM element inverted or crushed: det F = {J[p]:.3g} <= 0 for {len(bad)} particle(s) "
+            "(the material cannot carry its load at this resolution): raise E, use model: "
+            "neo_hookean, or a finer preset",
+            solver="mpm",
+            frame=int(sim.frame),
+            object=sim._object_of(p),
+            particle=p,
+        )
 
 
 def new_store() -> dict[str, list]:

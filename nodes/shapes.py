@@ -2,13 +2,33 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from cp4d_graph.scene import shapes as SH
 
 
+def asset_path(asset: dict[str, Any], root: str | Path) -> str:
+    """The absolute path of an asset mapping ``{path, sha256, ...}``: its path is keyed
+    relative to the scene file (cp4d_graph/scene/params.py) and resolved under ``root``
+    (``ctx.scene_dir``); the key's sha256 pins the bytes wherever the checkout lies."""
+    return str(Path(root) / asset["path"])
+
+
+def with_asset_paths(geometry: dict[str, Any], root: str | Path) -> dict[str, Any]:
+    """A copy of ``geometry`` whose mesh and splat shapes carry absolute paths."""
+    out = {}
+    for name, g in geometry.items():
+        shape = g.get("shape")
+        if isinstance(shape, dict) and "path" in shape:
+            g = {**g, "shape": {**shape, "path": asset_path(shape, root)}}
+        out[name] = g
+    return out
+
+
 def shape_from_params(p: dict[str, Any]) -> SH.Shape:
-    """The shape object of ``geometry.<obj>.shape`` (paths there are already absolute)."""
+    """The shape object of ``geometry.<obj>.shape`` (asset paths made absolute first by
+    :func:`with_asset_paths`)."""
     kind = p["kind"]
     if kind == "sphere":
         return SH.Sphere(p["radius"])

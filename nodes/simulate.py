@@ -28,6 +28,7 @@ import numpy as np
 
 from cp4d_graph.contract import Artifact, node
 from nodes import runs
+from nodes.shapes import with_asset_paths
 from nodes.world import shape_sdf, static_colliders
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
@@ -104,6 +105,7 @@ def simulate(
 ):
     """Run the solvers the scene needs; return the trajectories (see module docstring)."""
     t_start = _time.perf_counter()
+    geometry = with_asset_paths(geometry, ctx.scene_dir)
     n_frames, fps = _n_frames(time), int(time["fps"])
     by = {
         s: [n for n in objects if geometry[n]["solver"] == s]

@@ -19,7 +19,14 @@ from cp4d_graph.scene import shapes as SH
 from cp4d_graph.scene.marks import Marked, YamlSyntaxError, load_marked, load_marked_file
 from solvers.errors import ConfigError
 
-_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
+# \Z, not $: "$" also matches before a trailing newline, and a name ends up in file names.
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_\-]{0,99}\Z")
+_NAME_RULE = (
+    "must start with a letter and use only letters, digits, '_' or '-', at most 100 characters"
+)
+# Magnitudes a scene can mean: beyond these a value is a typo, and the arithmetic the
+# solvers and renderers do with it (squares, products, 1/x) overflows or underflows.
+_FINITE_MAX = 1e15
 _MISSING = object()
 
 
@@ -129,8 +136,8 @@ class _Checker:
         ):
             self.error(p, f"must be {kind} (got {_show(v)})")
             return None
-        if not math.isfinite(v):
-            self.error(p, f"must be finite (got {v})")
+        if not _moderate(v):
+            self.error(p, f"must be finite and at most {_FINITE_MAX:g} in size (got {_show(v)})")
             return None
         bad = None
         if gt is not None and not v > gt:
@@ -158,8 +165,10 @@ class _Checker:
         if not ok:
             self.error(p, f"must be a list of {n} numbers (got {_show(v)})")
             return None
-        if not all(math.isfinite(x) for x in v):
-            self.error(p, f"must be finite (got {v})")
+        if not all(_moderate(x) for x in v):
+            self.error(
+                p, f"entries must be finite and at most {_FINITE_MAX:g} in size (got {_show(v)})"
+            )
             return None
         if (lo is not None and min(v) < lo) or (hi is not None and max(v) > hi):
             self.error(p, f"entries must lie in [{lo:g}, {hi:g}] (got {v})")
@@ -172,7 +181,11 @@ class _Checker:
         if not found:
             return v
         if v not in options:
-            hint = difflib.get_close_matches(str(v), [str(o) for o in options], n=1)
+            hint = (
+                difflib.get_close_matches(v, [str(o) for o in options], n=1)
+                if isinstance(v, str)
+                else []
+            )
             extra = f" (did you mean {hint[0]!r}?)" if hint else ""
             self.error(p, f"must be one of {', '.join(map(str, options))} (got {_show(v)}){extra}")
             return None
@@ -210,8 +223,18 @@ class _Checker:
         return str(f)
 
 
+def _moderate(x: int | float) -> bool:
+    """Finite and of a size a scene can mean (huge ints never reach float conversion)."""
+    if isinstance(x, int):
+        return abs(x) <= _FINITE_MAX
+    return math.isfinite(x) and abs(x) <= _FINITE_MAX
+
+
 def _show(v: Any) -> str:
-    s = repr(v)
+    try:
+        s = repr(v)
+    except ValueError:  # an int of more than 4300 digits somewhere inside
+        return f"a {type(v).__name__} holding an integer too large to print"
     return s if len(s) <= 60 else s[:57] + "..."
 
 
@@ -295,6 +318,26 @@ def _shape(c: _Checker, v: Any, path: tuple, base: Path):
     return shape
 
 
+def _readable_splats(c: _Checker, path: str, p: tuple) -> str | None:
+    """``path`` if it reads as a 3DGS splat PLY with finite values (else an issue now,
+    not a failure in ``compose`` after simulating)."""
+    import numpy as np
+
+    from cp4d_graph.splats import read_splats
+
+    try:
+        ds = read_splats(path)
+        if ds.sizes.get("gaussian", 0) == 0:
+            raise ValueError("it holds no Gaussian")
+        for k in ("position", "scale", "rotation", "opacity", "color"):
+            if not np.all(np.isfinite(ds[k].values)):
+                raise ValueError(f"its {k} values are not all finite")
+    except Exception as exc:  # noqa: BLE001 - any reader failure is the user's file
+        c.error(p, f"cannot read splat PLY {path}: {exc}; give a 3DGS PLY file")
+        return None
+    return path
+
+
 _NU_WHY = "nu must lie in [0, 0.5): nu = 0.5 is incompressible and the solvers' lambda diverges; use 0.3-0.45 for rubber-like solids"
 _MAT_KEYS = {
     k: tuple(f.name for f in fields(cls)) + ("kind",) for k, cls in S.MATERIAL_CLASSES.items()
@@ -315,13 +358,23 @@ def _material(c: _Checker, v: Any, path: tuple, name: str):
     if d is None:
         return None
     pos = {"gt": 0, "why": f"object {name!r} needs a positive value"}
+
+    def density(key: str, default: Any = _MISSING) -> float | None:
+        v = c.number(d, key, path, default, **pos)
+        # Densities a material can have (air 1.2, osmium 22,590 kg/m^3); beyond them
+        # masses and 1/mass under- or overflow.
+        if v is not None and not 1e-2 <= v <= 1e5:
+            c.error(path + (key,), f"must lie in [0.01, 1e5] kg/m^3 (got {v:g}); water is 1000")
+            return None
+        return v
+
     out: dict[str, Any] = {}
     if kind in ("elastic", "plastic", "granular", "snow"):
         out["E"] = c.number(
             d, "E", path, gt=0, why=f"object {name!r}: Young's modulus E in Pa, e.g. 1e5 for jelly"
         )
         out["nu"] = c.number(d, "nu", path, S.MATERIAL_CLASSES[kind].nu, ge=0, lt=0.5, why=_NU_WHY)
-        out["density"] = c.number(d, "density", path, **pos)
+        out["density"] = density("density")
     if kind == "elastic":
         out["model"] = c.choice(d, "model", path, S.ELASTIC_MODELS, "fixed_corotated")
     if kind == "plastic":
@@ -335,7 +388,7 @@ def _material(c: _Checker, v: Any, path: tuple, name: str):
         out["theta_s"] = c.number(d, "theta_s", path, 7.5e-3, gt=0, lt=1)
         out["hardening"] = c.number(d, "hardening", path, 10.0, ge=0)
     if kind == "rigid":
-        out["density"] = c.number(d, "density", path, **pos)
+        out["density"] = density("density")
     if kind in ("rigid", "static"):
         out["restitution"] = c.number(
             d, "restitution", path, 0.5 if kind == "rigid" else 0.0, ge=0, le=1
@@ -345,7 +398,7 @@ def _material(c: _Checker, v: Any, path: tuple, name: str):
         out["linear_damping"] = c.number(d, "linear_damping", path, 0.0, ge=0)
         out["angular_damping"] = c.number(d, "angular_damping", path, 0.0, ge=0)
     if kind == "fluid":
-        out["rest_density"] = c.number(d, "rest_density", path, 1000.0, **pos)
+        out["rest_density"] = density("rest_density", 1000.0)
         for k in ("viscosity", "cohesion", "surface_tension", "turbulence", "noise"):
             out[k] = c.number(d, k, path, getattr(S.FluidMaterial, k), ge=0)
         out["flow"] = c.vector(d, "flow", path, 3, (0.0, 0.0, 0.0))
@@ -395,7 +448,7 @@ def _object(c: _Checker, v: Any, path: tuple, base: Path):
     if name is not None and not _NAME.match(name):
         c.error(
             path + ("name",),
-            f"must start with a letter and use only letters, digits, '_' or '-' (got {name!r})",
+            f"{_NAME_RULE} (got {_show(name)})",
         )
         name = None
     label = name or f"#{path[-1]}"
@@ -423,7 +476,7 @@ def _object(c: _Checker, v: Any, path: tuple, base: Path):
         sp = path + ("similarity",)
         sd = c.mapping(d["similarity"], sp, ("scale", "translation"))
         if sd is not None:
-            sc = c.number(sd, "scale", sp, 1.0, gt=0)
+            sc = c.number(sd, "scale", sp, 1.0, gt=0, le=1e3, why="compose's S scales the object")
             tr = c.vector(sd, "translation", sp, 3, (0.0, 0.0, 0.0))
             sim = S.Similarity(sc or 1.0, tr or (0.0, 0.0, 0.0))
     kind = mat.kind if mat is not None else "rigid"
@@ -585,7 +638,7 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
     if name is not None and not _NAME.match(name):
         c.error(
             ("name",),
-            f"must start with a letter and use only letters, digits, '_' or '-' (got {name!r})",
+            f"{_NAME_RULE} (got {_show(name)})",
         )
     duration = c.number(top, "duration", (), gt=0, le=3600)
     fps = c.number(top, "fps", (), 30, integer=True, ge=1, le=240)
@@ -632,6 +685,8 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
         b = c.mapping(top["background"], bp, ("splats", "ground_height", "sky"))
         if b is not None:
             splats = c.asset(b, "splats", bp, base) if "splats" in b else None
+            if splats is not None:
+                splats = _readable_splats(c, splats, bp + ("splats",))
             gh = c.number(b, "ground_height", bp, None)
             sky: S.Sky | None = S.Sky() if splats is None else None
             if "sky" in b:

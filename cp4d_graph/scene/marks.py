@@ -67,11 +67,41 @@ class YamlSyntaxError(ValueError):
         self.file, self.line, self.message = file, line, message
 
 
-def _construct(node: yaml.Node, path: Path_, out: Marked, ctor: yaml.SafeLoader) -> Any:
-    out.lines[path] = node.start_mark.line + 1
+# Limits on what a scene document may expand to. Aliases are resolved once per path
+# (every value gets its own line entry), so a few nested aliases can name billions of
+# values in a 500-byte file (the "billion laughs"): the count stops that quickly. The
+# depth keeps every recursive walker (merge, hashing) far from Python's recursion limit.
+MAX_BYTES = 4 << 20
+MAX_VALUES = 200_000
+MAX_DEPTH = 64
+
+
+def _construct(
+    node: yaml.Node, path: Path_, out: Marked, ctor: yaml.SafeLoader, budget: list[int]
+) -> Any:
+    line = node.start_mark.line + 1
+    out.lines[path] = line
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise YamlSyntaxError(
+            out.file,
+            line,
+            f"the document expands to more than {MAX_VALUES:,} values (aliases repeated inside "
+            "aliases?); a scene is much smaller: write the values out, or use fewer aliases",
+        )
+    if len(path) > MAX_DEPTH:
+        raise YamlSyntaxError(
+            out.file, line, f"nested deeper than {MAX_DEPTH} levels; a scene needs a few"
+        )
     if isinstance(node, yaml.MappingNode):
         result: dict[str, Any] = {}
         for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise YamlSyntaxError(
+                    out.file,
+                    key_node.start_mark.line + 1,
+                    "a mapping key must be a plain value (a name), not a list or a mapping",
+                )
             key = ctor.construct_object(key_node, deep=True)
             if not isinstance(key, str):
                 key = str(key)
@@ -83,39 +113,92 @@ def _construct(node: yaml.Node, path: Path_, out: Marked, ctor: yaml.SafeLoader)
                     "remove one of them",
                 )
             out.key_lines[path + (key,)] = key_node.start_mark.line + 1
-            result[key] = _construct(value_node, path + (key,), out, ctor)
+            result[key] = _construct(value_node, path + (key,), out, ctor, budget)
         return result
     if isinstance(node, yaml.SequenceNode):
-        return [_construct(v, path + (i,), out, ctor) for i, v in enumerate(node.value)]
-    return ctor.construct_object(node, deep=True)
+        return [_construct(v, path + (i,), out, ctor, budget) for i, v in enumerate(node.value)]
+    try:
+        return ctor.construct_object(node, deep=True)
+    except (ValueError, OverflowError) as exc:  # a 5000-digit int, a timestamp out of range
+        what = "a number too large to read" if node.tag.endswith(":int") else f"unreadable ({exc})"
+        raise YamlSyntaxError(out.file, line, f"value {node.value[:40]!r}...: {what}") from None
+
+
+def _line_of(text: str, index: int) -> int:
+    return text.count("\n", 0, max(index, 0)) + 1
 
 
 def load_marked(text: str, file: str = "<string>") -> Marked:
-    """Parse one YAML document into values and a line map."""
+    """Parse one YAML document into values and a line map.
+
+    Every failure is a :class:`YamlSyntaxError` naming the file (and the line where
+    known): syntax, non-printable characters, aliases expanding past ``MAX_VALUES``,
+    nesting deeper than ``MAX_DEPTH``, more than ``MAX_BYTES`` of text."""
     out = Marked(value=None, file=file)
-    loader = _Loader(text)
+    if len(text) > MAX_BYTES:
+        raise YamlSyntaxError(
+            file, None, f"{len(text):,} characters; a scene file is at most {MAX_BYTES:,}"
+        )
+    loader = None
     try:
+        loader = _Loader(text)  # the reader checks the characters here: inside the try
         node = loader.get_single_node()
         if node is None:
             out.value = None
             return out
-        out.value = _construct(node, (), out, loader)
+        out.value = _construct(node, (), out, loader, [MAX_VALUES])
+    except yaml.reader.ReaderError as exc:
+        ch = exc.character
+        where = f"character U+{ord(ch) if isinstance(ch, str) else ch:04X}"
+        raise YamlSyntaxError(
+            file,
+            _line_of(text, exc.position),
+            f"{where} that YAML does not allow (a control character?); a scene file is "
+            "printable UTF-8 text",
+        ) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line = mark.line + 1 if mark is not None else None
         raise YamlSyntaxError(file, line, f"invalid YAML: {exc.problem or exc}") from None
     except yaml.YAMLError as exc:
         raise YamlSyntaxError(file, None, f"invalid YAML: {exc}") from None
+    except RecursionError:
+        raise YamlSyntaxError(
+            file,
+            None,
+            f"nested too deeply to parse; a scene needs a few levels (at most {MAX_DEPTH})",
+        ) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return out
+
+
+def read_text_file(path: str | Path, what: str = "scene file") -> str:
+    """A file's UTF-8 text, or YamlSyntaxError naming the file (and line) and the fix:
+    missing, a directory, unreadable, too large, or not UTF-8 text."""
+    p = Path(path)
+    try:
+        if p.is_dir():
+            raise YamlSyntaxError(str(p), None, f"is a directory; give a {what} (.yaml)")
+        if p.stat().st_size > MAX_BYTES:
+            raise YamlSyntaxError(
+                str(p), None, f"{p.stat().st_size:,} bytes; a {what} is at most {MAX_BYTES:,}"
+            )
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise YamlSyntaxError(str(p), None, f"{what} not found (check the path)") from None
+    except OSError as exc:
+        raise YamlSyntaxError(str(p), None, f"cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise YamlSyntaxError(
+            str(p), line, f"not UTF-8 text (byte {exc.start}); a {what} is YAML text"
+        ) from None
 
 
 def load_marked_file(path: str | Path) -> Marked:
     """Read and parse a YAML file (errors name the file)."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"scene file not found: {p}") from None
-    return load_marked(text, str(p))
+    return load_marked(read_text_file(path), str(path))

@@ -32,6 +32,7 @@ preset changes only ``settings.render``.
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -48,13 +49,29 @@ def _material(m) -> dict[str, Any]:
     return d
 
 
-def scene_params(scene: S.Scene) -> dict[str, Any]:
-    """The engine parameter mapping of a validated scene (JSON-like values only)."""
+def _relative(params: dict[str, Any], root: Path | None) -> dict[str, Any]:
+    """An asset's ``path`` relative to the scene file's directory (POSIX), so that keys
+    depend on the asset's bytes (``sha256``) and on the scene's layout, never on where
+    the checkout lies; nodes resolve it against ``ctx.scene_dir`` (nodes/shapes.py)."""
+    if root is None or "path" not in params:
+        return params
+    return {**params, "path": Path(os.path.relpath(params["path"], root)).as_posix()}
+
+
+def scene_params(scene: S.Scene, root: str | Path | None = None) -> dict[str, Any]:
+    """The engine parameter mapping of a validated scene (JSON-like values only).
+
+    ``root``: the directory asset paths are keyed relative to (default: the scene
+    file's directory; absolute paths when the scene has no file)."""
+    if root is None and scene.file is not None:
+        root = Path(scene.file).resolve().parent
+    root = None if root is None else Path(root).resolve()
     names = [o.name for o in scene.objects]
     geometry = {}
     for o in scene.objects:
+        shape = None if o.shape is None else _relative(o.shape.params(), root)
         geometry[o.name] = {
-            "shape": None if o.shape is None else {"kind": o.shape.kind, **o.shape.params()},
+            "shape": None if shape is None else {"kind": o.shape.kind, **shape},
             "solver": o.solver or "static",
             "kind": o.material.kind,
             "color": list(o.color),
@@ -81,7 +98,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
     background = {
         "splats": None
         if bg is None or bg.splats is None
-        else {"path": bg.splats, "sha256": file_sha256(bg.splats)},
+        else _relative({"path": bg.splats, "sha256": file_sha256(bg.splats)}, root),
         "sky": None
         if bg is not None and bg.sky is None
         else asdict(bg.sky if bg is not None else S.Sky()),
@@ -133,4 +150,5 @@ def engine_scene(path: str | Path, defaults: dict | None = None, overrides: dict
 
     path = Path(path).resolve()
     scene = load_scene(path, defaults=dict(defaults or {}), overrides=dict(overrides or {}))
-    return EngineScene(name=scene.name, params=scene_params(scene), root=path.parent, source=path)
+    params = scene_params(scene, path.parent)
+    return EngineScene(name=scene.name, params=params, root=path.parent, source=path)

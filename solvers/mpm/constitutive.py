@@ -200,16 +200,68 @@ def _det3(F) -> float:
 # ----------------------------------------------------------------------------------------
 
 
+# Fixed corotated alone cannot carry a large compression: its Kirchhoff pressure
+# lam (J - 1) J is bounded (by lam / 4, at J = 1/2) and its shear term by mu / 2 per
+# direction, so a soft solid whose own weight exceeds that (a 20 cm gelatin cube with
+# E = 3 kPa: rho g h = 2 kPa at its base) collapses towards J = 0 and inverts. Below
+# FC_BARRIER_J the energy gains the IPC log barrier
+#     psi_b(J) = -kappa (J - J_b)^2 log(J / J_b),  kappa = lam + 2 mu,
+# C2 at J_b (zero energy, stress and stiffness there, so nothing changes for J >= J_b) and
+# unbounded as J -> 0: a crushed element pushes back the way Neo-Hookean's lam log J
+# does. Its current-configuration stiffness J^2 psi_b'' (at most about kappa) is added
+# to the wave bound that sets the substep (fc_barrier_stiffness, kernels.max_wave_speed2).
+FC_BARRIER_J = 0.8
+
+
+@njit(cache=True, nogil=True)
+def fc_barrier_dpsi(J, kappa) -> float:
+    """d psi_b / dJ of the fixed-corotated volume barrier (0 for J >= FC_BARRIER_J)."""
+    if J >= FC_BARRIER_J:
+        return 0.0
+    J = max(J, SIG_FLOOR)
+    d = J - FC_BARRIER_J
+    return -kappa * (2.0 * d * math.log(J / FC_BARRIER_J) + d * d / J)
+
+
+@njit(cache=True, nogil=True)
+def fc_barrier_stiffness(J) -> float:
+    """J^2 psi_b''(J) / kappa: the barrier's stiffness in the current configuration, as a
+    fraction of kappa = lam + 2 mu (0 for J >= FC_BARRIER_J; about 1 at J = 0.5)."""
+    if J >= FC_BARRIER_J:
+        return 0.0
+    J = max(J, SIG_FLOOR)
+    d = J - FC_BARRIER_J
+    return J * J * (-2.0 * math.log(J / FC_BARRIER_J) - 4.0 * d / J) + d * d
+
+
+@njit(cache=True, nogil=True)
+def fc_barrier_energy(J, kappa) -> float:
+    if J >= FC_BARRIER_J:
+        return 0.0
+    J = max(J, SIG_FLOOR)
+    d = J - FC_BARRIER_J
+    return -kappa * d * d * math.log(J / FC_BARRIER_J)
+
+
+@njit(cache=True, nogil=True)
+def fc_pressure(J, mu, lam) -> float:
+    """The isotropic part of the fixed-corotated Kirchhoff stress: lam (J - 1) J plus the
+    barrier's J psi_b'(J) (J floored like Neo-Hookean's log J for inverted elements)."""
+    Jb = max(J, SIG_FLOOR)
+    return lam * (J - 1.0) * J + Jb * fc_barrier_dpsi(J, lam + 2.0 * mu)
+
+
 @njit(cache=True, nogil=True)
 def kirchhoff_fixed_corotated(F, U, sig, V, mu, lam, tau):
-    """tau = 2 mu (F - R) F^T + lam (J - 1) J I, R = U V^T (Stomakhin 2012)."""
+    """tau = 2 mu (F - R) F^T + (lam (J - 1) J + J psi_b'(J)) I, R = U V^T (Stomakhin 2012,
+    plus the volume barrier above)."""
     J = sig[0] * sig[1] * sig[2]
     # (F - R) F^T = U (S - I) S U^T
     a0 = 2.0 * mu * (sig[0] - 1.0) * sig[0]
     a1 = 2.0 * mu * (sig[1] - 1.0) * sig[1]
     a2 = 2.0 * mu * (sig[2] - 1.0) * sig[2]
     _usvt(U, a0, a1, a2, U, tau)
-    p = lam * (J - 1.0) * J
+    p = fc_pressure(J, mu, lam)
     for i in range(3):
         tau[i, i] += p
 
@@ -220,6 +272,7 @@ def energy_fixed_corotated(F, U, sig, V, mu, lam) -> float:
     return (
         mu * ((sig[0] - 1.0) ** 2 + (sig[1] - 1.0) ** 2 + (sig[2] - 1.0) ** 2)
         + 0.5 * lam * (J - 1.0) ** 2
+        + fc_barrier_energy(J, lam + 2.0 * mu)
     )
 
 
@@ -233,7 +286,7 @@ POLAR_MAX_ITER = 12
 def kirchhoff_fixed_corotated_polar(F, mu, lam, tau, X) -> bool:
     """The fixed-corotated stress without an SVD: R from the polar decomposition F = R S by
     Newton's iteration X <- (X + X^-T) / 2 (quadratic; 3-4 steps for the near-identity F of
-    most substeps), then tau = 2 mu (F - R) F^T + lam (J - 1) J I. For det F > 0, R equals
+    most substeps), then tau = 2 mu (F - R) F^T + fc_pressure(J) I. For det F > 0, R equals
     svd3's U V^T, so this is the same stress as kirchhoff_fixed_corotated to round-off.
 
     Returns False, writing nothing, where it does not apply (det F <= POLAR_MIN_J, or no
@@ -277,7 +330,7 @@ def kirchhoff_fixed_corotated_polar(F, mu, lam, tau, X) -> bool:
     X[0, 0], X[0, 1], X[0, 2] = x00, x01, x02
     X[1, 0], X[1, 1], X[1, 2] = x10, x11, x12
     X[2, 0], X[2, 1], X[2, 2] = x20, x21, x22
-    p = lam * (J - 1.0) * J
+    p = fc_pressure(J, mu, lam)
     for i in range(3):
         for j in range(3):
             s = 0.0

@@ -633,17 +633,21 @@ def diagnostics(x, v, F, Jp, mat, mp, vol0, mass, gx, gy, gz, out):
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
-def max_wave_speed2(Jp, mat, mp):
-    """max over particles of (lam + 2 mu) h / rho, h the (snow) hardening factor."""
+def max_wave_speed2(Jp, F, mat, mp):
+    """max over particles of (lam + 2 mu) h / rho, h the (snow) hardening factor, times
+    1 + the fixed-corotated volume barrier's relative stiffness where it is active."""
     best = 0.0
     for p in range(Jp.shape[0]):
         row = mat[p]
-        if mp[row, cm.COL_ELASTIC] == cm.J_FLUID:
+        model = mp[row, cm.COL_ELASTIC]
+        if model == cm.J_FLUID:
             c2 = mp[row, cm.COL_BULK] / mp[row, cm.COL_RHO]
         else:
             c2 = (mp[row, cm.COL_LAM] + 2.0 * mp[row, cm.COL_MU]) / mp[row, cm.COL_RHO]
             if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
                 c2 *= cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
+            elif model == cm.FIXED_COROTATED:
+                c2 *= 1.0 + cm.fc_barrier_stiffness(cm._det3(F[p]))
         if c2 > best:
             best = c2
     return best

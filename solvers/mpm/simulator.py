@@ -141,6 +141,23 @@ def plan_domain(
     return Domain(origin=origin, dx=float(dx), shape=shape)
 
 
+def wave_substeps(c: float, dx: float, fps: float, preset: Preset) -> int:
+    """Substeps per frame the elastic wave bound dt <= wave_cfl dx / c asks for."""
+    return math.ceil((1.0 / fps) / (preset.wave_cfl * dx / c))
+
+
+def wave_budget_message(name: str, material, dx: float, fps: float, preset: Preset) -> str:
+    """Why an object's stiffness does not fit the preset's substep budget, and the fix."""
+    m, c = material, material.wave_speed
+    n = wave_substeps(c, dx, fps, preset)
+    return (
+        f"object {name!r}: E={m.E:.3g} Pa, nu={m.nu:g}, rho={m.rho:.3g} kg/m^3 (wave "
+        f"speed {c:.3g} m/s) needs {n:,} substeps/frame at dx={dx:.3g} m and "
+        f"{fps:g} fps, budget {preset.max_substeps:,} (preset {preset.name!r}): lower E, raise dx "
+        "(preset draft) or raise the budget (Preset.with_(max_substeps=...))"
+    )
+
+
 def _limits_from_colliders(colliders: Colliders | None, dx: float):
     """Axis-aligned planes bound the reachable region (ground, box walls); 2 cells of
     solid are kept beyond each so the boundary nodes exist."""
@@ -333,17 +350,13 @@ class MPMSimulator:
         speeds = np.linalg.norm(v, axis=1)
         v0 = float(speeds.max())
         dt_cfl = p.cfl * dx / v0 if v0 > 0 else math.inf
-        n_wave = math.ceil(frame_dt / dt_wave)
+        n_wave = wave_substeps(c_max, dx, self.fps, p)
         n_cfl = math.ceil(frame_dt / dt_cfl) if math.isfinite(dt_cfl) else 1
         n_sub = max(n_wave, n_cfl)
         if n_sub > p.max_substeps:
             if n_wave >= n_cfl:
-                m = stiff_obj.material
                 raise InfeasibleSceneError(
-                    f"object {stiff_obj.name!r}: E={m.E:.3g} Pa, nu={m.nu:g}, rho={m.rho:.3g} kg/m^3 (wave "
-                    f"speed {c_max:.3g} m/s) needs {n_wave:,} substeps/frame at dx={dx:.3g} m and "
-                    f"{self.fps:g} fps, budget {p.max_substeps:,} (preset {p.name!r}): lower E, raise dx "
-                    "(preset draft) or raise the budget (Preset.with_(max_substeps=...))"
+                    wave_budget_message(stiff_obj.name, stiff_obj.material, dx, self.fps, p)
                 )
             fast = self._object_of(int(np.argmax(speeds)), slices)
             raise InfeasibleSceneError(
@@ -550,7 +563,7 @@ class MPMSimulator:
         with c_p including the snow hardening (what advance_frame uses; for lockstep drivers)."""
         self.plan()
         p, d = self.preset, self.domain
-        dt = p.wave_cfl * d.dx / math.sqrt(K.max_wave_speed2(self.Jp, self.mat, self.mp))
+        dt = p.wave_cfl * d.dx / math.sqrt(K.max_wave_speed2(self.Jp, self.F, self.mat, self.mp))
         vmax = float(np.sqrt((self.v.astype(np.float64) ** 2).sum(axis=1).max()))
         if vmax > 0:
             dt = min(dt, p.cfl * d.dx / vmax)
@@ -563,7 +576,7 @@ class MPMSimulator:
         d = self.domain
         frame_dt = 1.0 / self.fps
         t0 = time.perf_counter()
-        c2 = K.max_wave_speed2(self.Jp, self.mat, self.mp)
+        c2 = K.max_wave_speed2(self.Jp, self.F, self.mat, self.mp)
         dt_wave = p.wave_cfl * d.dx / math.sqrt(c2)
         vmax = float(np.sqrt((self.v.astype(np.float64) ** 2).sum(axis=1).max()))
         remaining = frame_dt
