@@ -632,6 +632,8 @@ class FsspecArtifactStore(ArtifactStore):
             if self.has(node, key):
                 return False
             final = self._p(node, key)
+            if self.fs.exists(final):  # an unfinished upload: never read; start clean
+                self.fs.rm(final, recursive=True)
             rels = sorted(p.relative_to(group).as_posix() for p in group.rglob("*") if p.is_file())
             for rel in [r for r in rels if r != MANIFEST] + [MANIFEST]:  # the marker last
                 self.fs.put_file(str(group / rel), f"{final}/{rel}")

@@ -11,8 +11,11 @@ colliders), so they are the same whichever solver produced the frames:
   or a rigid body (posed per frame), and the rigid solver's own contact depth.
 - ``volume_change(object)``: max_t |sum V0 det F / V0 - 1| for MPM objects.
 - ``volume_loss(object)``: max_t (1 - mean det F) for MPM objects, at ``volume_loss_frame``;
-  ``min_det_F(object)`` at ``min_det_F_frame``. A loss beyond ``VOLUME_LOSS_MAX`` or an
-  inverted element (det F <= 0) is a flag (``attrs["flags"]``, naming object and frame).
+  ``settled_volume_loss(object)``: 1 - mean det F averaged over the last quarter of the
+  frames; ``min_det_F(object)`` at ``min_det_F_frame``. Flags (``attrs["flags"]``, each
+  naming object and frame): a settled loss beyond ``VOLUME_LOSS_MAX`` (a solid that
+  cannot carry its load), a peak loss beyond ``VOLUME_PEAK_LOSS_MAX`` (an impact that
+  crushes it), an inverted element (det F <= 0; ``simulate`` refuses those itself).
 - ``momentum_error``: relative deviation of the total momentum from P(0) + M g t over the
   frames before any object comes within ``contact_margin`` of the ground or a static
   collider, i.e. where no external force but gravity acts (NaN when there are none).
@@ -39,9 +42,12 @@ if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
 VERSION = "2"  # 2: volume-loss / inversion flags; timings moved to attrs
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
-# A solid that keeps its material keeps its volume to a few percent (impacts, waves); a
-# tenth lost is a collapse (a soft solid that cannot carry its own weight).
+# A solid at rest keeps its volume to a few percent; a tenth still lost over the last
+# quarter of the run is a collapse (a soft solid that cannot carry its own weight). An
+# impact squeezes a compressible jelly for a frame or two (examples/jelly_drop.yaml: 15%
+# at touchdown, E = 50 kPa, nu = 0.3), so the transient bound is looser.
 VOLUME_LOSS_MAX = 0.10
+VOLUME_PEAK_LOSS_MAX = 0.40
 
 
 def _meta(ds: xr.Dataset) -> dict:
@@ -120,6 +126,7 @@ def metrics(
     # Volume change of MPM objects.
     vol = np.full(len(objects), np.nan)
     loss, loss_frame = np.full(len(objects), np.nan), np.full(len(objects), -1)
+    settled = np.full(len(objects), np.nan)
     jmin, jmin_frame = np.full(len(objects), np.nan), np.full(len(objects), -1)
     flags: list[str] = []
     times = sim["time"].values
@@ -133,12 +140,13 @@ def metrics(
                 lost = 1.0 - Jj.mean(axis=1)
                 loss_frame[j] = int(np.nanargmax(lost))
                 loss[j] = float(lost[loss_frame[j]])
+                tail = slice(len(lost) - max(1, len(lost) // 4), len(lost))
+                settled[j] = float(np.mean(lost[tail]))
                 per_frame = Jj.min(axis=1)
                 jmin_frame[j] = int(np.nanargmin(per_frame))
                 jmin[j] = float(per_frame[jmin_frame[j]])
-                flags += _volume_flags(
-                    objects[j], loss[j], loss_frame[j], jmin[j], jmin_frame[j], times
-                )
+                flags += _volume_flags(objects[j], loss[j], loss_frame[j], settled[j], tail.start,
+                                       jmin[j], jmin_frame[j], times)  # fmt: skip
     # Momentum error in free flight (before any external contact).
     mom = _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g)
     nan_free = _nan_free(sim, dyn)
@@ -157,6 +165,11 @@ def metrics(
         "volume_change": (("object",), vol),
         "volume_loss": (("object",), loss, {"long_name": "max_t (1 - mean det F) (MPM)"}),
         "volume_loss_frame": (("object",), loss_frame, {"long_name": "frame of volume_loss"}),
+        "settled_volume_loss": (
+            ("object",),
+            settled,
+            {"long_name": "1 - mean det F, averaged over the last quarter of the frames (MPM)"},
+        ),
         "min_det_F": (("object",), jmin, {"long_name": "min over particles and frames of det F"}),
         "min_det_F_frame": (("object",), jmin_frame, {"long_name": "frame of min_det_F"}),
         "momentum_error": ((), mom),
@@ -177,7 +190,12 @@ def metrics(
             data[v] = ((), int(sim[v].values.sum()))
     ds = xr.Dataset(data, coords={"object": list(objects), "time": sim["time"].values})
     ds.attrs["thresholds"] = json.dumps(
-        {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit, "volume_loss": VOLUME_LOSS_MAX}
+        {
+            "energy_gain": ENERGY_GAIN_MAX,
+            "penetration_m": pen_limit,
+            "settled_volume_loss": VOLUME_LOSS_MAX,
+            "volume_loss": VOLUME_PEAK_LOSS_MAX,
+        }
     )
     ds.attrs["flags"] = json.dumps(flags)
     # Measurements of the run that produced simulate (they differ on every recompute, so
@@ -191,20 +209,26 @@ def metrics(
     return ds
 
 
-def _volume_flags(name, loss, loss_frame, jmin, jmin_frame, times) -> list[str]:
-    """Messages for a collapsed or inverted MPM object (each names object and frame)."""
+def _volume_flags(name, loss, loss_frame, settled, tail_start, jmin, jmin_frame, times):
+    """Messages for a collapsed, crushed or inverted MPM object (each names object and frame)."""
     out = []
+    fix = "raise E or nu, or use model: neo_hookean"
     if jmin <= 0:
         out.append(
             f"object {name!r}: inverted elements (det F = {jmin:.3g}) at frame {jmin_frame} "
             f"(t = {times[jmin_frame]:.3g} s)"
         )
-    if loss > VOLUME_LOSS_MAX:
+    if settled > VOLUME_LOSS_MAX:
+        out.append(
+            f"object {name!r}: has lost {100 * settled:.0f}% of its volume from frame "
+            f"{tail_start} (t = {times[tail_start]:.3g} s) to the end, beyond "
+            f"{100 * VOLUME_LOSS_MAX:.0f}%: the material cannot carry its load (min det F = "
+            f"{jmin:.3g} at frame {jmin_frame}); {fix}"
+        )
+    if loss > VOLUME_PEAK_LOSS_MAX:
         out.append(
             f"object {name!r}: loses {100 * loss:.0f}% of its volume at frame {loss_frame} "
-            f"(t = {times[loss_frame]:.3g} s), beyond {100 * VOLUME_LOSS_MAX:.0f}%: the material "
-            f"cannot carry its load (min det F = {jmin:.3g} at frame {jmin_frame}); raise E or nu, "
-            "or use model: neo_hookean"
+            f"(t = {times[loss_frame]:.3g} s), beyond {100 * VOLUME_PEAK_LOSS_MAX:.0f}%; {fix}"
         )
     return out
 

@@ -187,7 +187,13 @@ def read_text_file(path: str | Path, what: str = "scene file") -> str:
             )
         data = p.read_bytes()
     except FileNotFoundError:
-        raise YamlSyntaxError(str(p), None, f"{what} not found (check the path)") from None
+        hint = (
+            "; this looks like a text prompt, but the text pipeline is not built yet: give "
+            "a scene file (see examples/)"
+            if " " in p.name and not p.suffix
+            else " (check the path)"
+        )
+        raise YamlSyntaxError(str(p), None, f"{what} not found{hint}") from None
     except OSError as exc:
         raise YamlSyntaxError(str(p), None, f"cannot read: {exc.strerror or exc}") from None
     try:

@@ -182,14 +182,18 @@ def test_bad_scene_file_names_error_and_writes_nothing(tmp_path, case):
 
 
 def test_infeasible_scene_names_object_and_remedy_before_work(tmp_path):
+    """Too stiff for the preset's substep budget is bad input, found when the scene loads
+    (file, line, object and remedy): no node runs and nothing is written."""
+    from cp4d_graph.scene import SceneError
+
     stiff = _variant(tmp_path, EXAMPLES / "ball_on_jelly.yaml", "stiff", ("E: 4.0e4", "E: 1.0e10"))
-    r = build_files([stiff], tmp_path / "store", {"preset": "draft"})
-    assert not r.ok
-    err = errors(r)[("ball_on_jelly", "simulate")]
-    assert err["type"] == "InfeasibleSceneError"
-    assert "object 'jelly'" in err["message"] and "lower E" in err["message"]
-    # Raised by planning: the rigid world never ran (no rigid substep before the check).
-    assert "substeps" not in err["message"].split("needs")[0]
+    with pytest.raises(SceneError) as e:
+        build_files([stiff], tmp_path / "store", {"preset": "draft"})
+    (issue,) = e.value.issues
+    assert issue.file == str(stiff) and issue.field.endswith(".material.E") and issue.line
+    assert "object 'jelly'" in issue.message and "lower E" in issue.message
+    assert "budget 1,000 (preset 'draft')" in issue.message
+    assert not (tmp_path / "store").exists()
 
 
 def test_mixed_scene_ball_indents_jelly_and_never_passes_through(tmp_path):

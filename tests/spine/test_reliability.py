@@ -30,7 +30,7 @@ def _with(old: str, new: str, text: str = BOUNCE) -> str:
 # name -> (file content (str or bytes) or None for "no file", expected line or None, words)
 BAD_INPUT = {
     "missing": (None, None, "scene file not found"),
-    "text_prompt": (None, None, "scene file not found"),
+    "text_prompt": (None, None, "looks like a text prompt"),
     "binary": (b"\x00\xff\xfe\x80name: x\n", 1, "not UTF-8"),
     "binary_later": (BOUNCE.encode() + b"seed: \xff\n", 17, "not UTF-8"),
     "control_char": (_with("name: bounce", "name: bo\x07unce"), 2, "U+0007"),
@@ -168,17 +168,22 @@ def test_metrics_flag_volume_loss_naming_object_and_frame(soft_scene):
     root, _ = soft_scene
     arts = open_scene(str(root / "store0"), "soft")
     m, sim = arts["metrics"], arts["simulate"]
-    # The 1 kPa cube cannot carry its own weight (rho g h = 2 kPa): it sags, but the
-    # fixed-corotated volume barrier keeps every element upright (det F > 0).
+    # The 1 kPa cube cannot carry its own weight (rho g h = 2 kPa): it sags and stays
+    # sagged, but the fixed-corotated volume barrier keeps every element upright.
     J = np.linalg.det(sim["F"].values.astype(np.float64))
     assert J.min() > 0.15
-    loss = float(m["volume_loss"].sel(object="gel"))
+    lost = 1.0 - J.mean(axis=1)
     frame = int(m["volume_loss_frame"].sel(object="gel"))
-    assert loss == pytest.approx(1.0 - J[frame].mean(), rel=1e-9)
-    assert loss > VOLUME_LOSS_MAX
+    assert float(m["volume_loss"].sel(object="gel")) == pytest.approx(lost.max(), rel=1e-9)
+    assert lost[frame] == lost.max()
+    settled = float(m["settled_volume_loss"].sel(object="gel"))
+    start = len(lost) - len(lost) // 4
+    assert settled == pytest.approx(lost[start:].mean(), rel=1e-9)
+    assert settled > VOLUME_LOSS_MAX
     assert float(m["min_det_F"].sel(object="gel")) == pytest.approx(J.min(), rel=1e-9)
     flags = json.loads(m.attrs["flags"])
-    assert len(flags) == 1 and "object 'gel'" in flags[0] and f"frame {frame}" in flags[0]
+    assert flags and all("object 'gel'" in f for f in flags)
+    assert any(f"from frame {start} " in f and "cannot carry its load" in f for f in flags)
     assert not bool(m["valid"])
 
 
