@@ -11,7 +11,7 @@ import pytest
 from cp4d_graph import ArtifactStore, CorruptArtifactError, Pipeline, Scene, build, open_scene, plan
 from cp4d_graph.events import EventKind, MissReason
 from cp4d_graph.index import read_index
-from cp4d_graph.pipeline import load_dataset
+from cp4d_graph.pipeline import SceneFailure, load_dataset
 from cp4d_graph.threads import plan_threads
 from solvers.errors import ConfigError
 from tests.engine.toy_pipeline import PIPELINE, double, slow, source, tail
@@ -257,15 +257,17 @@ def test_dataset_file_scene_that_fails_to_load_is_recorded(tmp_path):
     scenes, _ = load_dataset(tmp_path / "d.yaml", PIPELINE)
     report = build(PIPELINE, scenes, tmp_path / "store", progress=False)
     assert sorted(report.failed) == ["broken", "missing"]
-    assert "not valid yaml" in report.records["broken"]["error"]["message"].lower()
-    assert "missing.yaml: cannot read" in report.records["missing"]["error"]["message"]
+    assert "broken.yaml:2: invalid yaml" in report.records["broken"]["error"]["message"].lower()
+    assert "missing.yaml: file not found" in report.records["missing"]["error"]["message"]
     arts = open_scene(tmp_path / "store", "ok")
     np.testing.assert_allclose(arts["double"].y.values, 4.0 * arts["source"].x.values)
     arts = open_scene(tmp_path / "store", "ok2")
     np.testing.assert_allclose(arts["double"].y.values, 1.0 * arts["source"].x.values)
+    # A second scene of the same name is a failed entry of its own; the first one builds.
     (tmp_path / "dup.yaml").write_text("scenes: [ok.yaml, ok.yaml]\n")
-    with pytest.raises(ConfigError, match="scene name 'ok' is used by both"):
-        load_dataset(tmp_path / "dup.yaml", PIPELINE)
+    first, second = load_dataset(tmp_path / "dup.yaml", PIPELINE)[0]
+    assert first.name == "ok" and isinstance(second, SceneFailure)
+    assert second.name == "scenes[1]" and "scene name 'ok' is used by both" in str(second.error)
 
 
 def test_numba_thread_budget_is_applied_inside_tasks(tmp_path):

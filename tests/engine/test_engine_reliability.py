@@ -14,7 +14,7 @@ from cp4d_graph.cli import main
 from cp4d_graph.index import read_index
 from cp4d_graph.store import MANIFEST, ArtifactStore, MissingArtifactError
 from solvers.errors import ConfigError
-from tests.engine.engine_helpers import TOY, write_dataset
+from tests.engine.engine_helpers import TOY, cp4d, write_dataset
 
 
 def _build(ds, store, **kw):
@@ -163,3 +163,23 @@ def test_bad_dataset_entries_never_stop_the_other_scenes(tmp_path):
     assert "name" in errs["nl"]
     assert "is a directory" in errs["scenes"]
     assert "used by both" in errs["scenes[8]"]
+
+
+def test_run_never_prints_the_videos_of_a_stale_render(tmp_path):
+    """`cp4d run --until simulate` after a change must not list the render (and its mp4)
+    that was built from the previous simulate."""
+    scene = tmp_path / "h.yaml"
+    text = (
+        "name: h\ngrid: {n: 12, length: 1.0}\nrender: {fps: 10}\n"
+        "heat: {alpha: 0.01, modes: [1, 1], t_end: 0.05, frames: 3, amplitude: 1.0}\n"
+    )
+    scene.write_text(text)
+    store = str(tmp_path / "store")
+    args = ["run", str(scene), "--store", store, "--pipeline", "nodes.examples:PIPELINE", "-q"]
+    first = cp4d(*args, check=True)
+    assert "heat.mp4" in first.stdout
+    scene.write_text(text.replace("alpha: 0.01", "alpha: 0.02"))
+    second = cp4d(*args, "--until", "simulate", check=True)
+    assert "heat.mp4" not in second.stdout, second.stdout
+    assert "render" not in open_scene(store, "h")
+    assert read_index(ArtifactStore(store), "h")["stages"]["render"]["status"] == "stale"
