@@ -23,17 +23,31 @@ def load_spine_scene(path, defaults=None, overrides=None):
     from cp4d_graph.scene.load import SceneError, SceneIssue
     from cp4d_graph.scene.marks import load_marked_file
     from nodes.runs import mpm_stiffness_problems
+    from solvers.errors import ConfigError
 
     scene = engine_scene(path, defaults, overrides)
-    problems = mpm_stiffness_problems(scene.params, scene.root)
+    marked = None
+
+    def line(at: tuple) -> int | None:
+        nonlocal marked
+        marked = marked or load_marked_file(scene.source)
+        return marked.key_lines.get(at) or marked.line(at)
+
+    try:
+        problems = mpm_stiffness_problems(scene.params, scene.root)
+    except ConfigError as exc:  # the solver refuses the MPM settings themselves
+        at = ("settings", "mpm")
+        raise SceneError(
+            [SceneIssue(str(scene.source), line(at), "settings.mpm", str(exc))]
+        ) from None
     if problems:
-        marked = load_marked_file(scene.source)
         names = list(scene.params["objects"])
         issues = []
         for name, msg in problems:
             at = ("objects", names.index(name), "material", "E")
-            line = marked.key_lines.get(at) or marked.line(at)
-            issues.append(SceneIssue(str(scene.source), line, f"objects[{at[1]}].material.E", msg))
+            issues.append(
+                SceneIssue(str(scene.source), line(at), f"objects[{at[1]}].material.E", msg)
+            )
         raise SceneError(issues)
     return scene
 

@@ -158,6 +158,7 @@ def test_fuzzed_scene_files_load_or_fail_with_file_and_line(data):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # about 0.05-0.3 s per case, by machine load
 @settings(max_examples=1000, deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])  # fmt: skip
 @given(documents)

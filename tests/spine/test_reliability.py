@@ -45,6 +45,11 @@ BAD_INPUT = {
     "similarity": (_with("    color:", "    similarity: {scale: 1e300}\n    color:"), 12, "similarity.scale"),
     "similarity_big": (_with("    color:", "    similarity: {scale: 1e9}\n    color:"), 12, "<= 1000"),
     "splats": (_with("ground:", "background: {splats: garbage.ply, ground_height: 0}\nground:"), 7, "cannot read splat PLY"),
+    "mpm_settings": (
+        (EXAMPLES / "jelly_drop.yaml").read_text() + "settings: {mpm: {cells_across: 1}}\n",
+        17,
+        "cells_across=1 must be >= 2",
+    ),
     "infeasible": (
         (EXAMPLES / "jelly_drop.yaml").read_text().replace("E: 5.0e4", "E: 1.0e9") + "preset: draft\n",
         13,
