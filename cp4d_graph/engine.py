@@ -23,7 +23,7 @@ from solvers.errors import ConfigError
 
 from .contract import _MISSING, Artifact, Node, NodeContext
 from .events import CacheEvent, EventKind, MissReason, explain_miss
-from .index import StageRecord, StageStatus, read_index, update_index
+from .index import StageRecord, StageStatus, check_scene_name, read_index, update_index
 from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
 from .pipeline import Pipeline, Scene, SceneFailure, lookup
 from .store import (
@@ -299,13 +299,7 @@ def select_scenes(
     scenes: Sequence[Scene | SceneFailure], only: Iterable[str] | None
 ) -> list[Scene | SceneFailure]:
     """Check the scene names (they name index files) and apply ``--only``."""
-    names = {s.name for s in scenes}
-    for name in names:
-        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
-            raise ConfigError(
-                f"scene name {name!r}: must be a non-empty string without '/' that does not "
-                "start with '.' (it names the scene's index file)"
-            )
+    names = {check_scene_name(s.name) for s in scenes}
     if only:
         unknown = sorted(set(only) - names)
         if unknown:

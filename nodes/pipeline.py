@@ -16,10 +16,50 @@ from nodes.refine import refine
 from nodes.render import render_node
 from nodes.simulate import simulate
 
+
+def load_spine_scene(path, defaults=None, overrides=None):
+    """The spine's scene loader: ``engine_scene`` (validation with file lines), then the
+    checks that need the solvers' rules but no work: an MPM object too stiff for its
+    preset's substep budget is bad input (``SceneError``, exit 2), found before any node
+    runs rather than inside ``simulate``."""
+    from cp4d_graph.scene.load import SceneError, SceneIssue
+    from cp4d_graph.scene.marks import load_marked_file
+    from nodes.runs import mpm_stiffness_problems
+    from solvers.errors import ConfigError
+
+    scene = engine_scene(path, defaults, overrides)
+    if scene.expand:  # a prompt scene: its objects exist only after `plan` (checked there)
+        return scene
+    marked = None
+
+    def line(at: tuple) -> int | None:
+        nonlocal marked
+        marked = marked or load_marked_file(scene.source)
+        return marked.key_lines.get(at) or marked.line(at)
+
+    try:
+        problems = mpm_stiffness_problems(scene.params, scene.root)
+    except ConfigError as exc:  # the solver refuses the MPM settings themselves
+        at = ("settings", "mpm")
+        raise SceneError(
+            [SceneIssue(str(scene.source), line(at), "settings.mpm", str(exc))]
+        ) from None
+    if problems:
+        names = list(scene.params["objects"])
+        issues = []
+        for name, msg in problems:
+            at = ("objects", names.index(name), "material", "E")
+            issues.append(
+                SceneIssue(str(scene.source), line(at), f"objects[{at[1]}].material.E", msg)
+            )
+        raise SceneError(issues)
+    return scene
+
+
 PIPELINE = Pipeline(
     "cp4d",
     [plan, lift, refine, simulate, compose, render_node, metrics],
-    load_scene=engine_scene,
+    load_scene=load_spine_scene,
     doc="[prompt -> plan ->] scene -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics",
     prelude=("plan",),
     expand=expand,
