@@ -46,6 +46,12 @@ def _add_exec(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="re-hash every cache hit against its checksum (reads all data)",
     )
+    p.add_argument(
+        "--preset",
+        choices=("draft", "standard", "high"),
+        help="speed/accuracy preset of every stage, overriding the scene file and the "
+        "dataset's defaults",
+    )
     g = p.add_argument_group("execution")
     g.add_argument(
         "--cores", type=int, help="cores this build may use (default: all the process may run on)"
@@ -98,7 +104,7 @@ def parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "status",
         help="per-scene status and errors",
-        description="Show each scene's status, per-stage keys and errors from the scene index. Exit 1 if any scene failed.",
+        description="Show each scene's status, per-stage keys and errors from the scene index, and what is running now (stage, frame x/N, since when) from the heartbeats of running tasks; a heartbeat whose process died is shown as STALE. Exit 1 if any scene failed.",
     )
     p.add_argument("scenes", nargs="*", metavar="SCENE", help="only these scenes")
     p.add_argument(
@@ -115,11 +121,16 @@ def parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "show",
-        help="print a scene's artifacts (xarray repr + metadata)",
-        description="Print the xarray repr and the key's metadata (params, inputs, versions, wall time, ...) of a scene's stages.",
+        help="summarise a scene's artifacts (stages, variables and shapes, videos)",
+        description="Summarise a scene's stages: status, key, variables with dims and shapes, videos. --json prints the whole record (xarray repr and the key's metadata: params, inputs, versions, wall time, ...).",
     )
     p.add_argument("scene", metavar="SCENE")
     p.add_argument("stage", nargs="?", metavar="STAGE", help="only this stage")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="the whole record: xarray repr and every metadata field as JSON",
+    )
     _add_store(p)
 
     p = sub.add_parser(
@@ -167,7 +178,12 @@ def _cmd_build(args, dataset: bool) -> int:
 
     pipe = load_pipeline(args.pipeline)
     store = ArtifactStore(args.store or _store_default())
-    scenes = load_scenes(pipe, args.dataset_file if dataset else args.scene_file, dataset)
+    overrides = {"preset": args.preset} if args.preset else {}
+    scenes = load_scenes(
+        pipe, args.dataset_file if dataset else args.scene_file, dataset, overrides
+    )
+    if not dataset:
+        _print_estimate(pipe, scenes, store, args)
     report = build(
         pipe,
         scenes,
@@ -187,6 +203,47 @@ def _cmd_build(args, dataset: bool) -> int:
     if not dataset:
         _print_outputs(store, report)
     return EXIT_OK if report.ok else EXIT_FAILED
+
+
+def _print_estimate(pipe, scenes, store, args, out=sys.stderr) -> None:
+    """Before the run: each scene's expected simulate time, for what will run (cache
+    hits cost nothing), warning above two minutes (nodes/estimate.py)."""
+    if pipe.estimate is None:
+        return
+    from .engine import plan
+    from .pipeline import Scene
+    from .progress import ESTIMATE_WARN_S
+    from .threads import plan_threads
+
+    the_plan = plan(pipe, scenes, store, until=args.until)
+    todo = {spec.scene for spec in the_plan.tasks.values() if spec.node.name == "simulate"}
+    if not todo:
+        return
+    threads = args.numba_threads
+    if threads is None and not args.scheduler:
+        threads = plan_threads(
+            args.cores, args.threads, None, args.workers, width=len(todo)
+        ).numba_threads
+    rates = pipe.calibrate(store) if pipe.calibrate else None
+    for sc in scenes:
+        if not isinstance(sc, Scene) or sc.name not in todo:
+            continue
+        try:
+            got = pipe.estimate(dict(sc.params), threads or 1, rates)
+        except Exception as exc:  # noqa: BLE001 - an estimate never stops a run
+            print(f"cp4d: {sc.name}: no estimate ({type(exc).__name__}: {exc})", file=out)
+            continue
+        if got is None:
+            continue
+        line, seconds = got
+        if not args.quiet:
+            print(f"cp4d: {sc.name}: {line}", file=out)
+        if seconds > ESTIMATE_WARN_S:
+            print(
+                f"cp4d: warning: {sc.name}: simulate is expected to take more than "
+                f"{ESTIMATE_WARN_S / 60:.0f} min; `--preset draft` is the quick look",
+                file=out,
+            )
 
 
 _VIDEO_SUFFIXES = (".mp4", ".gif", ".webm")
@@ -212,25 +269,36 @@ def _print_outputs(store, report, out=sys.stdout) -> None:
 
 
 def _cmd_status(args) -> int:
-    from .index import read_index, scenes
+    from .index import describe_heartbeat, heartbeats, read_index, scenes
     from .store import ArtifactStore
 
     store = ArtifactStore(args.store or _store_default())
-    names = args.scenes or scenes(store)
+    beats = heartbeats(store)
+    names = args.scenes or sorted(set(scenes(store)) | set(beats))
     if not names:
         print(f"no scenes in {store.url}")
         return EXIT_OK
-    failed = 0
+    failed = running = 0
     for name in names:
         rec = read_index(store, name)
+        live = beats.get(name, [])
         if rec is None:
-            print(f"{name}: not built")
-            failed += 1
+            if live:
+                running += 1
+                print(f"{name}: running (first build)")
+            else:
+                print(f"{name}: not built")
+                failed += 1
+        else:
+            failed += rec["status"] != "ok"
+            print(
+                f"{name}: {rec['status']}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})"
+            )
+            running += bool(live)
+        for hb in live:
+            print(f"  {'STALE' if hb['state'] == 'stale' else 'running'}: {describe_heartbeat(hb)}")
+        if rec is None:
             continue
-        failed += rec["status"] != "ok"
-        print(
-            f"{name}: {rec['status']}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})"
-        )
         if rec.get("error"):
             e = rec["error"]
             print(f"  {e['node']}: {e['type']}: {e['message']}")
@@ -247,13 +315,53 @@ def _cmd_status(args) -> int:
                 line += f"  {e['type']} in {e['node']}: {e['message']}{where}"
             elif st.get("wall_time_s") is not None and not args.explain:
                 line += f"  {st['wall_time_s']:.3f} s"
+            detail = []
             if args.explain and st.get("event"):
                 ev = st["event"]
                 why = f" ({ev['reason']})" if ev.get("reason") else ""
-                line += f"  [{ev['kind']}{why}{': ' + ev['detail'] if ev.get('detail') else ''}]"
+                line += f"  [{ev['kind']}{why}]"
+                # One changed key per line, both values whole (never cut mid-word).
+                detail = [d for d in (ev.get("detail") or "").split("\n") if d]
             print(line)
-    print(f"{len(names)} scene(s): {len(names) - failed} ok, {failed} failed or not built")
+            for d in detail:
+                print(f"      {d}")
+    tail = f", {running} running" if running else ""
+    print(f"{len(names)} scene(s): {len(names) - failed} ok{tail}, {failed} failed or not built")
     return EXIT_FAILED if failed else EXIT_OK
+
+
+def _show_summary(store, scene: str, stage: str, st: dict) -> None:
+    """A stage in a few lines: status, key, wall time, variables with dims and shapes,
+    side files (videos first)."""
+    print(f"== {scene} / {stage}: {st['status']}  {st['node']}/{st['key']}")
+    if st["status"] != "ok":
+        e = st.get("error") or {}
+        print(f"  {e.get('type')} in {e.get('node')}: {e.get('message')}")
+        return
+    ds = store.open(st["node"], st["key"], verify=False)
+    meta = ds.attrs.get("cp4d", {})
+    if isinstance(meta, str):
+        meta = json.loads(meta)
+    wall = meta.get("wall_time_s")
+    print(
+        f"  built {meta.get('created', '?')} on {meta.get('host', '?')}"
+        + (f" in {wall:.2f} s" if isinstance(wall, int | float) else "")
+    )
+    dims = ", ".join(f"{d}={n}" for d, n in ds.sizes.items())
+    print(f"  dims: {dims}")
+    for name, var in ds.data_vars.items():
+        shape = "x".join(str(n) for n in var.shape) or "scalar"
+        units = var.attrs.get("units")
+        value = f" = {var.values.item()!r}" if var.ndim == 0 else ""
+        extra = f" [{units}]" if units else ""
+        print(f"  {name}({', '.join(map(str, var.dims))}) {var.dtype} {shape}{extra}{value}")
+    files = store.files(st["node"], st["key"])
+    videos = [n for n in files if n.lower().endswith(_VIDEO_SUFFIXES)]
+    for name in videos:
+        print(f"  video: {files[name]}")
+    rest = len(files) - len(videos)
+    if rest:
+        print(f"  {rest} more file(s) under {store.path(st['node'], st['key'])}")
 
 
 def _cmd_show(args) -> int:
@@ -277,6 +385,10 @@ def _cmd_show(args) -> int:
             )
             return EXIT_USAGE
         stages = {args.stage: stages[args.stage]}
+    if not args.json:
+        for stage, st in stages.items():
+            _show_summary(store, args.scene, stage, st)
+        return EXIT_OK
     for stage, st in stages.items():
         print(f"== {args.scene} / {stage}: {st['status']}  {st['node']}/{st['key']}")
         if st["status"] != "ok":

@@ -21,9 +21,10 @@ from typing import Any
 
 from solvers.errors import ConfigError
 
+from . import progress
 from .contract import _MISSING, Artifact, Node, NodeContext
 from .events import CacheEvent, EventKind, MissReason, explain_miss
-from .index import StageRecord, StageStatus, read_index, update_index
+from .index import Heartbeat, StageRecord, StageStatus, heartbeats, read_index, update_index
 from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
 from .pipeline import Pipeline, Scene, SceneFailure, lookup
 from .store import (
@@ -165,7 +166,11 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
         try:
             apply_numba_threads(spec.numba_threads)
             t0 = time.perf_counter()
-            with RssSampler() as rss:
+            with (
+                RssSampler() as rss,
+                Heartbeat(store, spec.scene, name, spec.key) as beat,
+                progress.reporting(_sink(spec, beat)),
+            ):
                 out = spec.node(ctx, **inputs, **spec.params)
             art = out if isinstance(out, Artifact) else Artifact(out)
             ds = art.dataset()
@@ -202,6 +207,22 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
             shutil.rmtree(staging, ignore_errors=True)
             raise
     return True
+
+
+def _sink(spec: TaskSpec, beat: Heartbeat) -> progress.Sink:
+    """Where a running node's frame reports go: its heartbeat, and the bars when this
+    process draws them (a local build on a terminal; cluster workers only beat)."""
+    bars = _BARS
+
+    def sink(done: int, total: int, substeps: int) -> None:
+        beat.tick(done, total, substeps)
+        if bars is not None:
+            bars.tick(spec.tkey, f"{spec.scene} {spec.node.name}", done, total, substeps)
+
+    return sink
+
+
+_BARS: progress.Bars | None = None  # set by build() for a local build with bars
 
 
 def run_task(spec: TaskSpec, *deps: TaskResult) -> TaskResult:
@@ -419,9 +440,14 @@ def plan(
 
 # --------------------------------------------------------------------------- execution
 class Progress:
-    """Overall and per-node progress on stderr (rate-limited)."""
+    """Overall and per-node progress on stderr.
 
-    def __init__(self, plan: Plan, enabled: bool = True, stream=None) -> None:
+    On a terminal: tqdm bars (overall, one per stage, one per running task with its
+    frames, substeps/s and ETA; see cp4d_graph/progress.py). Elsewhere (a log file, CI):
+    one line at most every second. Nothing with ``enabled=False`` (``-q``).
+    """
+
+    def __init__(self, plan: Plan, enabled: bool = True, stream=None, bars: bool | None = None):
         self.total: dict[str, int] = {}
         for spec in plan.tasks.values():
             self.total[spec.node.name] = self.total.get(spec.node.name, 0) + 1
@@ -429,12 +455,21 @@ class Progress:
         self.failed = 0
         self.enabled = enabled and bool(plan.tasks)
         self.stream = stream or sys.stderr
+        draw = progress.is_terminal(self.stream) if bars is None else bars
+        self.bars = progress.Bars(self.total, self.stream, enabled=self.enabled and draw)
         self.t0 = time.perf_counter()
         self.last = 0.0
 
-    def update(self, result: TaskResult) -> None:
+    def note(self, text: str) -> None:
+        if self.enabled:
+            self.bars.note(text)
+
+    def update(self, result: TaskResult, tkey: str = "") -> None:
         self.done[result.node] += 1
         self.failed += result.status != StageStatus.OK
+        if self.bars.enabled:
+            self.bars.finished(tkey, result.node)
+            return
         now = time.perf_counter()
         finished = sum(self.done.values()) == sum(self.total.values())
         if self.enabled and (finished or now - self.last > 1.0):
@@ -447,6 +482,20 @@ class Progress:
                 file=self.stream,
                 flush=True,
             )
+
+    def close(self) -> None:
+        self.bars.close()
+
+
+def _poll_heartbeats(store: ArtifactStore, bars: progress.Bars, stop: threading.Event) -> None:
+    """Feed the bars from the store's heartbeats (workers of a cluster cannot draw)."""
+    while not stop.wait(1.0):
+        for hbs in heartbeats(store).values():
+            for hb in hbs:
+                if hb["state"] == "running" and hb.get("total"):
+                    tkey = f"{hb['stage']}-{hb['key']}"
+                    label = f"{hb['scene']} {hb['stage']}"
+                    bars.tick(tkey, label, hb["done"], hb["total"], hb.get("substeps", 0))
 
 
 # Imported lazily *inside* tasks by the engine or by xarray's to_zarr (which probes
@@ -521,7 +570,7 @@ class _Recorder:
 
     def on_result(self, tkey: str, result: TaskResult) -> None:
         self.results[tkey] = result
-        self.progress.update(result)
+        self.progress.update(result, tkey)
         for ev in result.events:
             e = CacheEvent.from_json(ev)
             self.corrupt[(e.node, e.key)] = e
@@ -609,17 +658,21 @@ def build(
     counts are the cluster's; ``numba_threads`` still applies per task).
     """
     t0 = time.perf_counter()
+    pipeline.upto(list(until) if until else None)  # a bad --until writes nothing
     store = store if isinstance(store, ArtifactStore) else ArtifactStore(store)
-    store.ensure()
+    the_plan = plan(pipeline, scenes, store, until=until, only=only, verify=verify)
+    # How many tasks can run at once: one chain per scene that has work (when scenes are
+    # fewer than cores, the solvers get the rest as Numba threads).
+    width = len({spec.scene for spec in the_plan.tasks.values()}) or 1
     if scheduler:
         tplan = None
         nthreads = numba_threads or 1
     else:
-        tplan = plan_threads(cores, threads, numba_threads, workers)
+        tplan = plan_threads(cores, threads, numba_threads, workers, width=width)
         nthreads = tplan.numba_threads
-    the_plan = plan(
-        pipeline, scenes, store, until=until, only=only, verify=verify, numba_threads=nthreads
-    )
+    for spec in the_plan.tasks.values():
+        spec.numba_threads = nthreads
+    store.ensure()  # after every input check: bad input leaves no store behind
     prog = Progress(the_plan, progress)
     rec = _Recorder(the_plan, store, pipeline.name, prog)
     rec.start()
@@ -637,17 +690,29 @@ def build(
                     dashboard_address=":0",
                 )
                 client = Client(cluster)
-            if progress:
-                print(f"cp4d: dashboard {client.dashboard_link}", file=sys.stderr)
+            prog.note(f"cp4d: dashboard {client.dashboard_link}")
+            stop = threading.Event()
+            poller = threading.Thread(
+                target=_poll_heartbeats, args=(store, prog.bars, stop), daemon=True
+            )
+            if prog.bars.enabled:
+                poller.start()
             try:
                 client.run(_preimport)  # same import race inside multi-threaded workers
                 _execute_distributed(the_plan, client, rec.on_result)
             finally:
+                stop.set()
                 client.close()
                 if cluster is not None:
                     cluster.close()
         else:
-            _execute_local(the_plan, tplan.threads, rec.on_result)
+            global _BARS
+            _BARS = prog.bars if prog.bars.enabled else None
+            try:
+                _execute_local(the_plan, tplan.threads, rec.on_result)
+            finally:
+                _BARS = None
+    prog.close()
     executed = sum(r.executed for r in rec.results.values())
     # Report scenes in input order.
     order = [sp.scene.name for sp in the_plan.scenes]
@@ -655,13 +720,19 @@ def build(
     return BuildReport(records, rec.events, executed, tplan, time.perf_counter() - t0)
 
 
-def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Scene | SceneFailure]:
-    """One scene file (``cp4d run``) or a dataset file (``cp4d build``)."""
+def load_scenes(
+    pipeline: Pipeline,
+    path: str | Path,
+    dataset: bool,
+    overrides: Mapping[str, Any] | None = None,
+) -> list[Scene | SceneFailure]:
+    """One scene file (``cp4d run``) or a dataset file (``cp4d build``); ``overrides``
+    (e.g. ``--preset``) win over every file and dataset entry."""
     from .pipeline import load_dataset
 
     if dataset:
-        return load_dataset(Path(path), pipeline)[0]
-    return [pipeline.load_scene(Path(path).resolve(), {}, {})]
+        return load_dataset(Path(path), pipeline, overrides)[0]
+    return [pipeline.load_scene(Path(path).resolve(), {}, dict(overrides or {}))]
 
 
 def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -> Mapping[str, Any]:

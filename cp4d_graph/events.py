@@ -71,9 +71,23 @@ class CacheEvent:
         return f"{self.kind.value}{why} {self.node} {self.key[:12]}{tail}"
 
 
-def _short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+def changed_leaves(old: Any, new: Any, path: str) -> list[tuple[str, Any, Any]]:
+    """(dotted key, old, new) for every leaf that differs; mappings are walked so that
+    the key named is the one that changed (``materials.ball.E``), not its section."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        out = []
+        for k in sorted(set(old) | set(new), key=str):
+            out += changed_leaves(old.get(k, _ABSENT), new.get(k, _ABSENT), f"{path}.{k}")
+        return out
+    return [] if old == new else [(path, old, new)]
+
+
+class _Absent:
+    def __repr__(self) -> str:
+        return "(not set)"
+
+
+_ABSENT = _Absent()
 
 
 def explain_miss(previous: dict[str, Any] | None, parts: dict[str, Any]) -> tuple[MissReason, str]:
@@ -88,9 +102,13 @@ def explain_miss(previous: dict[str, Any] | None, parts: dict[str, Any]) -> tupl
     old_p, new_p = previous.get("params", {}), parts["params"]
     changed = [k for k in sorted(set(old_p) | set(new_p)) if old_p.get(k) != new_p.get(k)]
     if changed:
-        return MissReason.PARAMS_CHANGED, "; ".join(
-            f"{k}: {_short(old_p.get(k))} -> {_short(new_p.get(k))}" for k in changed
-        )
+        # One line per changed leaf, both values whole: `status --explain` prints them so.
+        leaves = [
+            leaf
+            for k in changed
+            for leaf in changed_leaves(old_p.get(k, _ABSENT), new_p.get(k, _ABSENT), k)
+        ]
+        return MissReason.PARAMS_CHANGED, "\n".join(f"{k}: {o!r} -> {n!r}" for k, o, n in leaves)
     old_i, new_i = previous.get("inputs", {}), parts["inputs"]
     changed = [k for k in sorted(set(old_i) | set(new_i)) if old_i.get(k) != new_i.get(k)]
     if changed:

@@ -131,3 +131,106 @@ def referenced(store: ArtifactStore) -> set[tuple[str, str]]:
             if st.get("key"):
                 out.add((st["node"], st["key"]))
     return out
+
+
+# --------------------------------------------------------------------------- heartbeats
+RUNNING_DIR = f"{INDEX_DIR}/_running"
+HEARTBEAT_S = 2.0
+"""How often a running task rewrites its heartbeat (whether or not a frame finished)."""
+STALE_S = 30.0
+"""A heartbeat older than this belongs to a process that died (or hangs outside Python)."""
+
+
+def _heartbeat_rel(scene: str, stage: str) -> str:
+    return f"{RUNNING_DIR}/{scene}.{stage}.json"
+
+
+class Heartbeat:
+    """A running task's heartbeat in the index: ``_index/_running/<scene>.<stage>.json``
+    with stage, key, frame done / total, substeps, since when, host and pid.
+
+    A daemon thread rewrites it every :data:`HEARTBEAT_S` seconds (Numba compiling or a
+    long frame still beats), so an old heartbeat means the process is gone. It is removed
+    when the task ends, however it ends.
+    """
+
+    def __init__(self, store: ArtifactStore, scene: str, stage: str, key: str) -> None:
+        import os
+        import socket
+        import threading
+
+        self.store, self.rel = store, _heartbeat_rel(scene, stage)
+        self.info: dict[str, Any] = {
+            "scene": scene,
+            "stage": stage,
+            "key": key,
+            "since": time.time(),
+            "done": 0,
+            "total": 0,
+            "substeps": 0,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+        }
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def tick(self, done: int, total: int, substeps: int) -> None:
+        self.info.update(done=done, total=total, substeps=substeps)
+
+    def _write(self) -> None:
+        try:
+            self.store.write_text(self.rel, json.dumps({**self.info, "updated": time.time()}))
+        except OSError:  # a heartbeat never fails the task it reports on
+            pass
+
+    def _run(self) -> None:
+        while not self._stop.wait(HEARTBEAT_S):
+            self._write()
+
+    def __enter__(self) -> Heartbeat:
+        self._write()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.store.remove_text(self.rel)
+
+
+def heartbeats(store: ArtifactStore) -> dict[str, list[dict[str, Any]]]:
+    """Running (or dead) tasks by scene, each with ``state``: ``running`` or ``stale``."""
+    import socket
+
+    from .store import _pid_alive
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    now, host = time.time(), socket.gethostname()
+    for name in store.list_names(RUNNING_DIR, ".json"):
+        text = store.read_text(f"{RUNNING_DIR}/{name}.json")
+        try:
+            hb = json.loads(text or "")
+        except json.JSONDecodeError:
+            continue  # being replaced right now (writes are atomic, so rarely)
+        age = now - float(hb.get("updated", 0))
+        pid = int(hb.get("pid", 0))
+        dead = hb.get("host") == host and pid > 0 and not _pid_alive(pid)
+        hb["age_s"] = age
+        hb["state"] = "stale" if dead or age > STALE_S else "running"
+        out.setdefault(hb["scene"], []).append(hb)
+    return out
+
+
+def describe_heartbeat(hb: Mapping[str, Any]) -> str:
+    """``simulate frame 12/61, 3,400 substeps, since 17:02:03 (40 s)`` (+ why it is stale)."""
+    since = time.strftime("%H:%M:%S", time.localtime(hb["since"]))
+    ran = time.time() - hb["since"]
+    frame = f" frame {hb['done']}/{hb['total']}" if hb.get("total") else " (starting)"
+    sub = f", {hb['substeps']:,} substeps" if hb.get("substeps") else ""
+    line = f"{hb['stage']}{frame}{sub}, since {since} ({ran:.0f} s)"
+    if hb["state"] == "stale":
+        line += (
+            f"; STALE: no heartbeat for {hb['age_s']:.0f} s (process {hb.get('pid')} on "
+            f"{hb.get('host')} died); rerun the build to recompute"
+        )
+    return line

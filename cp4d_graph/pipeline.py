@@ -122,6 +122,11 @@ class Pipeline:
     nodes: Sequence[Node]
     load_scene: SceneLoader = load_scene_file
     doc: str = ""
+    # (scene params, Numba threads, measured rates or None) -> (line, seconds) or None:
+    # what `cp4d run` prints before a stage that takes long (see nodes/estimate.py).
+    estimate: Callable[..., tuple[str, float] | None] | None = None
+    # store -> {solver: rate}: rates measured by the artifacts already in a store.
+    calibrate: Callable[[Any], dict[str, float]] | None = None
     _by_name: dict[str, Node] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -187,8 +192,11 @@ def load_pipeline(spec: str | None = None) -> Pipeline:
 _DATASET_KEYS = {"name", "defaults", "scenes"}
 
 
-def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFailure], str]:
-    """Read a dataset file: ``scenes`` (paths, or ``{file, overrides}``) and ``defaults``.
+def load_dataset(
+    path: Path, pipeline: Pipeline, extra: Mapping[str, Any] | None = None
+) -> tuple[list[Scene | SceneFailure], str]:
+    """Read a dataset file: ``scenes`` (paths, or ``{file, overrides}``) and ``defaults``;
+    ``extra`` overrides (the command line's, e.g. ``--preset``) win over every entry's.
 
     Scene paths are relative to the dataset file. A scene that fails to load becomes a
     :class:`SceneFailure` (the build records it and goes on); a malformed dataset file
@@ -220,7 +228,8 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
             raise ConfigError(f"{path}: scenes[{i}] must be a path string, got {entry!r}")
         scene_path = (path.parent / entry).resolve()
         try:
-            scene: Scene | SceneFailure = pipeline.load_scene(scene_path, defaults, overrides)
+            over = deep_merge(overrides, extra) if extra else overrides
+            scene: Scene | SceneFailure = pipeline.load_scene(scene_path, defaults, over)
         except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on
             name = overrides.get("name") if isinstance(overrides.get("name"), str) else None
             scene = SceneFailure(name or scene_path.stem, scene_path, exc)

@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any
 
+import numpy as np
+
 MANIFEST = "cp4d-manifest.json"
 FILES_DIR = "files"
 TMP_PREFIX = ".tmp-"
@@ -51,6 +53,8 @@ def _quiet() -> None:
     warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part")
     warnings.filterwarnings("ignore", message="Object at .* is not recognized as a component")
     warnings.filterwarnings("ignore", message=r"The data type \(FixedLengthUTF32")
+    # numcodecs' BitRound (storage_encoding) is a registered Zarr v3 codec, not yet in the spec.
+    warnings.filterwarnings("ignore", message="Numcodecs codecs are not in the Zarr version 3")
 
 
 _quiet()
@@ -128,6 +132,37 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+KEEPBITS_ATTR = "stored_mantissa_bits"
+"""A float variable's attribute: keep this many mantissa bits when storing (numcodecs
+BitRound: round to nearest, deterministic). Nodes set it where their consumers' accuracy
+allows; without it every array is stored losslessly."""
+CHUNK_BYTES = 4 << 20
+
+
+def storage_encoding(var) -> dict[str, Any]:
+    """How one variable is stored: chunked along its first dimension (time, frames) with
+    whole trailing dimensions, about ``CHUNK_BYTES`` a chunk, so a frame is one chunk
+    read; bit-shuffled zstd (Blosc); bit-rounded where ``KEEPBITS_ATTR`` says so."""
+    if var.ndim == 0 or var.dtype.kind not in "fiub" or var.size == 0:
+        return {}
+    from zarr.codecs import BloscCodec
+
+    enc: dict[str, Any] = {
+        "compressors": [BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle")]
+    }
+    frame = var.dtype.itemsize * int(np.prod(var.shape[1:], dtype=np.int64))
+    if var.chunks is None:  # a dask-backed variable is written in its own chunks
+        enc["chunks"] = (int(max(1, min(var.shape[0], CHUNK_BYTES // max(frame, 1)))),) + tuple(
+            int(n) for n in var.shape[1:]
+        )
+    keep = var.attrs.get(KEEPBITS_ATTR)
+    if keep is not None and var.dtype.kind == "f":
+        import numcodecs.zarr3
+
+        enc["filters"] = [numcodecs.zarr3.BitRound(keepbits=int(keep))]
+    return enc
+
+
 def write_group(
     group: Path,
     node: str,
@@ -149,7 +184,14 @@ def write_group(
         var.encoding = {}
     ds.attrs["cp4d"] = to_jsonable(provenance)  # written with the group's metadata
     _quiet()
-    delayed = ds.to_zarr(group, mode="w-", consolidated=False, zarr_format=3, compute=False)
+    delayed = ds.to_zarr(
+        group,
+        mode="w-",
+        consolidated=False,
+        zarr_format=3,
+        compute=False,
+        encoding={name: storage_encoding(var) for name, var in ds.variables.items()},
+    )
     delayed.compute(scheduler="synchronous")
     if files_dir is not None and files_dir.is_dir() and any(files_dir.iterdir()):
         os.rename(files_dir, group / FILES_DIR)
@@ -236,6 +278,10 @@ class ArtifactStore:
         tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}")
         tmp.write_text(text)
         os.replace(tmp, path)
+
+    def remove_text(self, rel: str) -> None:
+        """Remove the small file ``rel`` if present (a finished task's heartbeat)."""
+        (self.root / rel).unlink(missing_ok=True)
 
     def list_names(self, rel_dir: str, suffix: str) -> list[str]:
         d = self.root / rel_dir
@@ -483,6 +529,10 @@ class FsspecArtifactStore(ArtifactStore):
 
     def write_text(self, rel: str, text: str) -> None:
         self.fs.pipe_file(self._p(rel), text.encode())  # one object: atomic on object stores
+
+    def remove_text(self, rel: str) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.rm_file(self._p(rel))
 
     def list_names(self, rel_dir: str, suffix: str) -> list[str]:
         try:

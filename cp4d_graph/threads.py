@@ -37,11 +37,15 @@ def plan_threads(
     threads: int | None = None,
     numba_threads: int | None = None,
     workers: int | None = None,
+    width: int | None = None,
 ) -> ThreadPlan:
     """Fill in whatever was not given so that the product fits ``cores``.
 
-    Default: one Numba thread per task and as many Dask threads as fit (scenes are the
-    coarse, embarrassingly parallel axis). Asking for more than fits is a ConfigError.
+    ``width``: how many tasks can run at once (the scenes with work to do). Default: as
+    many Dask threads per process as fit and are useful, at most ``width`` spread over the
+    processes (scenes are the coarse, embarrassingly parallel axis), and the remaining
+    cores to each task as Numba threads; so one scene gets every core for its solver,
+    and many scenes get one core each. Asking for more than fits is a ConfigError.
     """
     cores = cores or available_cores()
     procs = workers or 1
@@ -55,8 +59,10 @@ def plan_threads(
             raise ConfigError(f"--{name} must be >= 1, got {v}")
     if procs > cores:
         raise ConfigError(f"--workers {procs} exceeds the {cores} core(s) given (--cores)")
+    per_proc = cores // procs
     if threads is None and numba_threads is None:
-        numba_threads = 1
+        useful = -(-width // procs) if width else per_proc  # ceil(width / procs)
+        threads = max(1, min(per_proc, useful))
     if threads is None:
         threads = max(1, cores // (procs * numba_threads))
     if numba_threads is None:

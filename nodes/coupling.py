@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from cp4d_graph import progress
 from nodes import runs
 from solvers.errors import SimulationError
 
@@ -92,6 +93,7 @@ def run_lockstep(world, sim, colliders, field_idx, rigid_names, mpm_names, n_fra
         sim.frame += 1
         record_rigid(f)
         r_sub[f], r_pen[f] = n_sub, pen
+        progress.report(f, T - 1, int(r_sub[: f + 1].sum()))
         runs.mpm_frame(
             sim,
             sim.x,

@@ -10,9 +10,12 @@ colliders), so they are the same whichever solver produced the frames:
 - ``max_penetration``: deepest point of any particle inside the ground, a static collider
   or a rigid body (posed per frame), and the rigid solver's own contact depth.
 - ``volume_change(object)``: max_t |sum V0 det F / V0 - 1| for MPM objects.
-- ``momentum_error``: relative deviation of the total momentum from P(0) + M g t over the
-  frames before any object comes within ``contact_margin`` of the ground or a static
-  collider, i.e. where no external force but gravity acts (NaN when there are none).
+- ``momentum_error``: max over dynamic objects of the relative deviation of the object's
+  momentum from P(0) + m g t over its free-flight frames (before it comes within 1 mm of
+  the ground, a static collider or another object), where no force but gravity acts on
+  it; any solver (rigid, MPM, PBD). Omitted, with the reason in the attribute
+  ``momentum_error``, when no object has two free-flight frames (it starts in contact) or
+  an emitter adds mass.
 - ``substeps_<solver>``, ``wall_time_s``, ``peak_rss_bytes`` of the simulation.
 - ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing).
 """
@@ -30,7 +33,7 @@ from nodes.world import static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: momentum_error per object, omitted with a reason where undefined
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
 
@@ -117,7 +120,9 @@ def metrics(
                 Jj = J[:, owner == j]
                 vol[j] = float(np.nanmax(np.abs(Jj.mean(axis=1) - 1.0)))
     # Momentum error in free flight (before any external contact).
-    mom = _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g)
+    mom, mom_why = _free_flight_momentum_error(
+        sim, lift, objects, geometry, initial, ground, g, materials
+    )
     nan_free = _nan_free(sim, dyn)
     emitting = any(materials[n].get("emitter") for n in objects)
     spacing = (
@@ -132,7 +137,6 @@ def metrics(
         "energy_gain": ((), gain),
         "max_penetration": ((), pen, {"units": "m"}),
         "volume_change": (("object",), vol),
-        "momentum_error": ((), mom),
         "nan_free": ((), nan_free),
         # An emitter injects energy: the energy test does not apply to such scenes.
         "valid": (
@@ -150,10 +154,14 @@ def metrics(
             {"units": "B", "long_name": "peak resident memory of the process that ran simulate"},
         ),
     }
+    if mom is not None:
+        data["momentum_error"] = ((), mom, {"long_name": "free-flight momentum error (relative)"})
     for v in sim.data_vars:
         if v.startswith("substeps_"):
             data[v] = ((), int(sim[v].values.sum()))
     ds = xr.Dataset(data, coords={"object": list(objects), "time": sim["time"].values})
+    if mom is None:  # omitted, never NaN: the reason says why it is not defined here
+        ds.attrs["momentum_error"] = f"not defined: {mom_why}"
     ds.attrs["thresholds"] = json.dumps(
         {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
     )
@@ -178,39 +186,59 @@ def _nan_free(sim: xr.Dataset, dyn: np.ndarray) -> bool:
     return bool(np.isfinite(com).all())
 
 
-def _free_flight_momentum_error(sim, lift, objects, geometry, initial, ground, g) -> float:
-    """Relative |P(t) - P(0) - M g t| over the frames before any external contact."""
+def _free_flight_momentum_error(
+    sim, lift, objects, geometry, initial, ground, g, materials
+) -> tuple[float | None, str]:
+    """max over dynamic objects of |P_j(t) - P_j(0) - m_j g t| / scale_j over each
+    object's free-flight frames: before it comes within ``margin`` of the ground, a static
+    collider or another dynamic object (until then gravity is the only force on it, so
+    its momentum is exactly predictable, whichever solver moved it).
+
+    Returns (value, "") or (None, why it is not defined for this scene)."""
     from nodes.compose import object_bounds
 
     mass = sim["mass"].values
     dyn = np.flatnonzero(np.isfinite(mass))
     if not len(dyn):
-        return float("nan")
+        return None, "no dynamic object"
+    emitting = [n for n in objects if (materials[n] or {}).get("emitter")]
+    dyn = np.array([j for j in dyn if objects[j] not in emitting], dtype=int)
+    if not len(dyn):
+        return None, f"every dynamic object is emitted ({emitting}): its mass grows"
     solver = sim["solver"].values
     statics = [j for j, s in enumerate(solver) if s == "static"]
     margin = 1e-3
     T = sim.sizes["time"]
     com, vel = sim["com"].values, sim["velocity"].values
-    # Per-frame lowest point and bounding box of each dynamic object.
     lift_lo, lift_hi = object_bounds(sim.isel(time=[0]), lift, objects)
     r = 0.5 * np.linalg.norm(lift_hi - lift_lo, axis=1)
-    stop = T
-    for t in range(T):
-        for j in dyn:
-            c = com[t, j]
+    others = [j for j in range(len(objects)) if j not in statics]
+    t = sim["time"].values
+    worst, reasons = None, []
+    for j in dyn:
+        stop = T
+        for f in range(T):
+            c = com[f, j]
             if ground is not None and c[1] - r[j] <= ground["height"] + margin:
-                stop = min(stop, t)
+                stop = f
             for s in statics:
                 cs = np.asarray(initial[objects[s]]["position"])
                 if np.linalg.norm(c - cs) <= r[j] + r[s] + margin:
-                    stop = min(stop, t)
-        if stop < T:
-            break
-    if stop < 2:
-        return float("nan")
-    M = mass[dyn].sum()
-    P = (mass[dyn][None, :, None] * vel[:stop, dyn]).sum(axis=1)
-    t = sim["time"].values[:stop]
-    expect = P[0][None, :] + M * g[None, :] * t[:, None]
-    scale = np.linalg.norm(P[0]) + M * np.linalg.norm(g) * t[-1] + 1e-12
-    return float(np.max(np.linalg.norm(P - expect, axis=1)) / scale)
+                    stop = f
+            for o in others:
+                if o != j and np.linalg.norm(c - com[f, o]) <= r[j] + r[o] + margin:
+                    stop = f
+            if stop < T:
+                break
+        if stop < 2:
+            reasons.append(f"{objects[j]!r} is in contact from frame {stop}")
+            continue
+        m = mass[j]
+        P = m * vel[:stop, j]
+        expect = P[0][None, :] + m * g[None, :] * t[:stop, None]
+        scale = np.linalg.norm(P[0]) + m * np.linalg.norm(g) * t[stop - 1] + 1e-12
+        err = float(np.max(np.linalg.norm(P - expect, axis=1)) / scale)
+        worst = err if worst is None else max(worst, err)
+    if worst is None:
+        return None, "no free-flight frames: " + "; ".join(reasons)
+    return worst, ""

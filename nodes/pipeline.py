@@ -9,6 +9,7 @@ from __future__ import annotations
 from cp4d_graph.pipeline import Pipeline
 from cp4d_graph.scene.params import engine_scene
 from nodes.compose import compose
+from nodes.estimate import describe, measured_rates
 from nodes.lift import lift
 from nodes.metrics import metrics
 from nodes.render import render_node
@@ -19,6 +20,8 @@ PIPELINE = Pipeline(
     [lift, simulate, compose, render_node, metrics],
     load_scene=engine_scene,
     doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
+    estimate=describe,
+    calibrate=measured_rates,
 )
 
 

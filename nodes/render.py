@@ -20,12 +20,15 @@ import numpy as np
 
 from cp4d_graph.contract import Artifact, node
 from cp4d_graph.scene.geometry import rotation_matrix
+from cp4d_graph.store import KEEPBITS_ATTR
 from nodes import background as B
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried and rotated; rigid Gaussians about the body COM
+VERSION = (
+    "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM; 3: alpha, depth to 12 bits
+)
 
 
 class FrameBuilder:
@@ -167,12 +170,17 @@ def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
     return cam, views
 
 
-def _render_view(builder, cams, frames, bgcolor):
+def _render_view(builder, cams, frames, bgcolor, done: int = 0, total: int | None = None):
+    """Render (camera, simulated frame) pairs; reports progress as ``done + i`` of
+    ``total`` frames (the node's frames over all views)."""
+    from cp4d_graph import progress
     from cp4d_graph.splats import render
 
     rgb, alpha, depth = [], [], []
     cache: dict[int, xr.Dataset] = {}
-    for cam, f in zip(cams, frames):
+    total = len(frames) if total is None else total
+    for i, (cam, f) in enumerate(zip(cams, frames)):
+        progress.report(done + i, total)
         if f not in cache:
             cache.clear()
             cache[f] = builder.frame(f)
@@ -211,7 +219,8 @@ def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, rend
     data = {}
     files = []
     fps = float(time["fps"]) / stride
-    rgb, a, d = _render_view(builder, [cam] * len(ref_frames), ref_frames, bgcolor)
+    n_all = len(ref_frames) + len(orbit_cams)
+    rgb, a, d = _render_view(builder, [cam] * len(ref_frames), ref_frames, bgcolor, 0, n_all)
     data.update(_arrays("reference", rgb, a, d, np.asarray(ref_frames)))
     ext = outputs["video"]
     write_video(rgb, ctx.file(f"reference.{ext}"), fps=fps)
@@ -223,7 +232,7 @@ def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, rend
             ofr = [int(round(i * (T - 1) / max(n - 1, 1))) for i in range(n)]
         else:
             ofr = [0 if mode == "start" else T - 1] * n
-        rgb, a, d = _render_view(builder, orbit_cams, ofr, bgcolor)
+        rgb, a, d = _render_view(builder, orbit_cams, ofr, bgcolor, len(ref_frames), n_all)
         data.update(_arrays("orbit", rgb, a, d, np.asarray(ofr)))
         write_video(rgb, ctx.file(f"orbit.{ext}"), fps=min(float(time["fps"]), 30.0))
         files.append(f"orbit.{ext}")
@@ -255,11 +264,17 @@ def _arrays(view, rgb, alpha, depth, frames):
             rgb,
             {"long_name": f"{view} view, 8-bit sRGB as encoded in the video"},
         ),
-        f"{view}_alpha": ((f, y, x), alpha),
+        # Stored to 12 mantissa bits (2.4e-4 relative: finer than the video's 8 bits, 0.7 mm
+        # of depth at 3 m); about 3x smaller (docs/engine.md).
+        f"{view}_alpha": ((f, y, x), alpha, {KEEPBITS_ATTR: 12}),
         f"{view}_depth": (
             (f, y, x),
             depth,
-            {"units": "m", "long_name": "expected camera-z depth (0 where alpha = 0)"},
+            {
+                "units": "m",
+                "long_name": "expected camera-z depth (0 where alpha = 0)",
+                KEEPBITS_ATTR: 12,
+            },
         ),
         f"{view}_sim_frame": (
             (f,),

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from cp4d_graph import progress
 from nodes.shapes import shape_from_params
 from nodes.world import place
 from solvers.errors import ConfigError
@@ -200,7 +201,7 @@ def plan_rigid(names, geometry, initial, materials, colliders, gravity, fps, set
 
 def run_rigid(world, names, n_frames: int, fps: int, record_track: bool) -> Run:
     t0 = time.perf_counter()
-    r = world.run(n_frames - 1, fps, record_track=record_track)
+    r = world.run(n_frames - 1, fps, record_track=record_track, on_frame=progress.report)
     wall = time.perf_counter() - t0
     mass = np.array([b.mass.mass for b in world.bodies])
     v = r.velocity
@@ -342,8 +343,18 @@ def plan_pbd(
 
 
 def run_pbd(solver, owners, names, n_frames: int, fps: int, lift_rows: np.ndarray) -> Run:
+    from solvers.pbd.solver import RunResult
+
     t0 = time.perf_counter()
-    res = solver.run(n_frames, fps)
+    P, V, D = [], [], []
+    substeps = 0
+    for f in solver.frames(n_frames, fps):
+        P.append(f.positions)
+        V.append(f.velocities)
+        D.append(f.diagnostics)
+        substeps += int(f.diagnostics.substeps)
+        progress.report(len(P) - 1, n_frames - 1, substeps)
+    res = RunResult(P, V, D, fps)
     wall = time.perf_counter() - t0
     x, v = res.padded()
     n_vol = [len(vol.sample(0.0)) if vol.kind == "points" else 0 for vol in solver.volumes]
@@ -484,6 +495,7 @@ def run_mpm(sim, names, n_frames: int) -> Run:
     t0 = time.perf_counter()
     store = new_store()
     mpm_frame(sim, sim.x, sim.v, sim.F, {**sim.diagnostics(), "substeps": 0, "max_cfl": 0.0}, store)
-    for out in sim.frames(n_frames - 1):
+    for f, out in enumerate(sim.frames(n_frames - 1), start=1):
         mpm_frame(sim, out.x, out.v, out.F, out.diagnostics, store)
+        progress.report(f, n_frames - 1, sum(store["substeps"]))
     return mpm_run_from_store(sim, names, store, time.perf_counter() - t0)

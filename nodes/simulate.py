@@ -27,13 +27,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cp4d_graph.contract import Artifact, node
+from cp4d_graph.store import KEEPBITS_ATTR
 from nodes import runs
+from nodes.estimate import work_units
 from nodes.world import shape_sdf, static_colliders
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: body_com_offset; scene position = model origin, hull splat bodies
+VERSION = "3"  # 2: body_com_offset; scene position = model origin, hull splat bodies; 3: position and F stored to 16 mantissa bits
 
 
 def _n_frames(time: dict) -> int:
@@ -169,6 +171,8 @@ def simulate(
         "solver_wall_time_s": {r.solver: r.wall_time for r in results},
         "peak_rss_bytes": int(peak),
         "substeps_total": {r.solver: int(np.sum(r.substeps)) for r in results if r.substeps is not None},
+        # What nodes/estimate.py calibrates its rates from (work over solver wall time).
+        "work_units": {r.solver: work_units(r, int(pbd["iterations"])) for r in results},
         "coupling": "lockstep two-way (rigid-MPM)" if (world is not None and sim_mpm is not None)
         else ("one-way (rigid poses -> PBD)" if world is not None and pbd_plan is not None else "none"),
     }  # fmt: skip
@@ -266,7 +270,13 @@ def assemble(
         data["position"] = (
             ("time", "particle", "xyz"),
             np.concatenate(pos_parts, axis=1),
-            {"units": "m", "long_name": "particle positions (NaN: not yet emitted)"},
+            # 16 of float32's 23 mantissa bits: 8e-6 relative (15 um at 2 m), far below a
+            # pixel and the 5 mm penetration limit; stored 2-3x smaller (docs/engine.md).
+            {
+                "units": "m",
+                "long_name": "particle positions (NaN: not yet emitted)",
+                KEEPBITS_ATTR: 16,
+            },
         )
         data["particle_object"] = (
             ("particle",),
@@ -282,7 +292,8 @@ def assemble(
             data["F"] = (
                 ("time", "particle", "row", "col"),
                 np.concatenate(F_parts, axis=1),
-                {"long_name": "deformation gradient (MPM; NaN for fluid)"},
+                # 16 mantissa bits: entries within 8e-6 of the solver's (det F to ~2e-5).
+                {"long_name": "deformation gradient (MPM; NaN for fluid)", KEEPBITS_ATTR: 16},
             )
     for s, a in substeps.items():
         data[f"substeps_{s}"] = (

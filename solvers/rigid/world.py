@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -444,11 +445,19 @@ class World:
         }
 
     # -- frames -------------------------------------------------------------------------------
-    def run(self, n_frames: int, fps: float, record_track: bool = False) -> RigidRun:
+    def run(
+        self,
+        n_frames: int,
+        fps: float,
+        record_track: bool = False,
+        on_frame: Callable[[int, int, int], None] | None = None,
+    ) -> RigidRun:
         """Simulate n_frames frames at fps; frame 0 of the result is the current state.
 
         Without record_track every frame runs inside one Numba call; with it, each frame's
-        substep poses are kept and returned as a PoseTrack (one Python call per frame)."""
+        substep poses are kept and returned as a PoseTrack (one Python call per frame).
+        ``on_frame(done, n_frames, substeps so far)`` is called after each frame (then
+        the Numba call returns once per frame, so that a progress bar can move)."""
         if not (isinstance(n_frames, int | np.integer) and n_frames >= 0):
             raise ConfigError(f"n_frames must be an int >= 0, got {n_frames!r}")
         if not (np.isfinite(fps) and fps > 0):
@@ -480,15 +489,18 @@ class World:
                 track_t.append(tt)
                 track_p.append(poses)
                 states[f], counts[f], sleeping[f], nsub[f] = self.S, self.ncount, self.sleep != 0, n
+                if on_frame is not None:
+                    on_frame(f, n_frames, int(nsub[: f + 1].sum()))
             track = PoseTrack(np.concatenate(track_t), np.concatenate(track_p))
         else:
             c = self._carrs()
             status = np.zeros(5)
             f = 0
             while f < n_frames:
+                end = n_frames if on_frame is None else f + 1
                 k.run_frames(
                     f,
-                    n_frames,
+                    end,
                     frame_dt,
                     self.max_dt,
                     self._limit(),
@@ -506,7 +518,11 @@ class World:
                 self.time = t0 + f_done * frame_dt
                 self._frame = int(status[1])
                 if code == k.STATUS_OK:
-                    break
+                    if end == n_frames:
+                        break
+                    f = end
+                    on_frame(f, n_frames, int(nsub[: f + 1].sum()))
+                    continue
                 if code == k.STATUS_OVERFLOW:
                     self._ensure_capacity(2 * self._capacity)
                     f = f_done

@@ -176,11 +176,20 @@ def test_failing_scene_exit_code_and_status(tmp_path):
     assert out.returncode == 2 and "bad.yaml: 'scenes' must be a non-empty list" in out.stderr
 
 
-def test_show_prints_repr_and_metadata(tmp_path):
+def test_show_summarises_and_json_prints_repr_and_metadata(tmp_path):
     ds = write_dataset(tmp_path, _scenes(1))
     store = str(tmp_path / "store")
     cp4d("build", str(ds), "--pipeline", TOY, "--store", store, "-q", check=True)
-    out = cp4d("show", "s0", "double", "--store", store, check=True)
+    out = cp4d("show", "s0", "--store", store, check=True)
+    lines = out.stdout.splitlines()
+    # The summary: one header per stage, its dims and each variable with dims and shape.
+    assert [ln.split(":")[0] for ln in lines if ln.startswith("==")] == [
+        f"== s0 / {st}" for st in read_index(ArtifactStore(store), "s0")["stages"]
+    ]
+    assert "  y(i) float64 8 [m]" in lines and "  dims: i=8" in lines
+    assert "<xarray.Dataset>" not in out.stdout and '"params"' not in out.stdout
+    assert len(lines) < 40
+    out = cp4d("show", "s0", "double", "--json", "--store", store, check=True)
     assert (
         "<xarray.Dataset>" in out.stdout
         and '"params": {' in out.stdout
