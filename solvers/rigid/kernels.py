@@ -79,6 +79,15 @@ _MAX_CULL_PLANES = 16
 _CULL_MARGIN = 1e-9
 
 
+# A global int constant (or an int literal) passed to another kernel is typed
+# Literal[int](value), and Numba compiles one specialisation of the callee per value
+# (and, during type inference, one more for a counter still typed as its literal start
+# value): `_impulse` was compiled 3 times, `shock_propagation` 4. Passing np.int64 values
+# gives each kernel one signature (cold start, docs/engine.md); the code generated is the
+# same but for constant folding of a column offset.
+_I = np.int64
+
+
 @njit(cache=True, nogil=True)
 def quat_to_matrix(S, i, R):
     w, x, y, z = S[i, 3], S[i, 4], S[i, 5], S[i, 6]
@@ -355,7 +364,7 @@ def _static_contacts(
             cf,
             nc,
             i,
-            -1,
+            _I(-1),
             p,
             nx,
             ny,
@@ -432,10 +441,10 @@ def _impulse(S, im, Iw, ci, cf, c, d0, s):
     jy = s * cf[c, d0 + 1]
     jz = s * cf[c, d0 + 2]
     sa = cf[c, C_SA]
-    _apply(S, im, Iw, a, cf, c, C_RA, sa * jx, sa * jy, sa * jz)
+    _apply(S, im, Iw, a, cf, c, _I(C_RA), sa * jx, sa * jy, sa * jz)
     if b >= 0:
         sb = -cf[c, C_SB]
-        _apply(S, im, Iw, b, cf, c, C_RB, sb * jx, sb * jy, sb * jz)
+        _apply(S, im, Iw, b, cf, c, _I(C_RB), sb * jx, sb * jy, sb * jz)
 
 
 @njit(cache=True, nogil=True)
@@ -506,9 +515,9 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         cf[c, C_SB] = sb
         for col, d0 in ((C_KN, C_N), (C_KT1, C_T1), (C_KT2, C_T2)):
             dx, dy, dz = cf[c, d0], cf[c, d0 + 1], cf[c, d0 + 2]
-            k = _kdir(cf, c, sa, C_RA, im, Iw, a, dx, dy, dz)
+            k = _kdir(cf, c, sa, _I(C_RA), im, Iw, a, dx, dy, dz)
             if b >= 0:
-                k += _kdir(cf, c, sb, C_RB, im, Iw, b, dx, dy, dz)
+                k += _kdir(cf, c, sb, _I(C_RB), im, Iw, b, dx, dy, dz)
             cf[c, col] = 1.0 / k if k > 0.0 else 0.0
         # speculative: a gap may close within the substep, not be crossed; an overlap is
         # pushed out by the split (pseudo-velocity) pass, which moves without adding energy
@@ -562,9 +571,9 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
                 cf[c, C_JN] = jn
                 cf[c, C_JT1] = j1
                 cf[c, C_JT2] = j2
-                _impulse(S, im, Iw, ci, cf, c, C_N, jn)
-                _impulse(S, im, Iw, ci, cf, c, C_T1, j1)
-                _impulse(S, im, Iw, ci, cf, c, C_T2, j2)
+                _impulse(S, im, Iw, ci, cf, c, _I(C_N), jn)
+                _impulse(S, im, Iw, ci, cf, c, _I(C_T1), j1)
+                _impulse(S, im, Iw, ci, cf, c, _I(C_T2), j2)
     iters = int(prm[P_ITERS])
     tol = prm[P_TOL]
     for _ in range(iters):
@@ -578,7 +587,7 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
             jn = max(jn_old + cf[c, C_KN] * (cf[c, C_TGT] - vn), 0.0)
             cf[c, C_JN] = jn
             if jn != jn_old:
-                _impulse(S, im, Iw, ci, cf, c, C_N, jn - jn_old)
+                _impulse(S, im, Iw, ci, cf, c, _I(C_N), jn - jn_old)
                 worst = max(worst, abs(jn - jn_old) / cf[c, C_KN])
             lim = cf[c, C_MU] * jn
             if lim <= 0.0 and cf[c, C_JT1] == 0.0 and cf[c, C_JT2] == 0.0:
@@ -597,8 +606,8 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
                 j2 *= s
             cf[c, C_JT1] = j1
             cf[c, C_JT2] = j2
-            _impulse(S, im, Iw, ci, cf, c, C_T1, j1 - o1)
-            _impulse(S, im, Iw, ci, cf, c, C_T2, j2 - o2)
+            _impulse(S, im, Iw, ci, cf, c, _I(C_T1), j1 - o1)
+            _impulse(S, im, Iw, ci, cf, c, _I(C_T2), j2 - o2)
             if cf[c, C_KT1] > 0.0:
                 worst = max(worst, abs(j1 - o1) / cf[c, C_KT1])
             if cf[c, C_KT2] > 0.0:
@@ -606,7 +615,7 @@ def solve_contacts(S, im, Iw, ci, cf, nc, dt, prm, pkey, pimp, warm, grav):
         if worst < tol:
             break
     if prm[P_SHOCK] > 0.0:
-        shock_propagation(S, im, Iw, ci, cf, nc, grav, C_JN, C_TGT)
+        shock_propagation(S, im, Iw, ci, cf, nc, grav, _I(C_JN), _I(C_TGT))
     keys = np.empty(nc, dtype=np.int64)
     ordered = True
     for c in range(nc):
@@ -678,9 +687,9 @@ def shock_propagation(S, im, Iw, ci, cf, nc, grav, jcol, tcol):
         nx, ny, nz = cf[c, C_N], cf[c, C_N + 1], cf[c, C_N + 2]
         # the upper body moves; b < 0 (static) or the lower body stays
         if b < 0 or nx * ux + ny * uy + nz * uz > 0.0:
-            up, r0, sgn = a, C_RA, 1.0
+            up, r0, sgn = a, _I(C_RA), 1.0
         else:
-            up, r0, sgn = b, C_RB, -1.0
+            up, r0, sgn = b, _I(C_RB), -1.0
         if im[up] == 0.0:
             continue
         k = _kdir(cf, c, 1.0, r0, im, Iw, up, nx, ny, nz)
@@ -720,12 +729,12 @@ def solve_push(PV, im, Iw, ci, cf, nc, prm, grav):
                 jp = max(jp, 0.0)
             cf[c, C_JP] = jp
             if jp != jo:
-                _impulse(PV, im, Iw, ci, cf, c, C_N, jp - jo)
+                _impulse(PV, im, Iw, ci, cf, c, _I(C_N), jp - jo)
                 worst = max(worst, abs(jp - jo) / cf[c, C_KN])
         if worst < tol:
             break
     if prm[P_SHOCK] > 0.0:
-        shock_propagation(PV, im, Iw, ci, cf, nc, grav, C_JP, C_PTGT)
+        shock_propagation(PV, im, Iw, ci, cf, nc, grav, _I(C_JP), _I(C_PTGT))
 
 
 @njit(cache=True, nogil=True)
@@ -811,7 +820,7 @@ def substep(
         ww = math.sqrt(S[i, 10] ** 2 + S[i, 11] ** 2 + S[i, 12] ** 2)
         speed[i] = 0.0 if asleep else vv + ww * F[i, F_RB]
     # (2) contacts with static colliders
-    nc = 0
+    nc = _I(0)
     cull_d = np.empty(_MAX_CULL_PLANES)
     cull_n = np.empty((_MAX_CULL_PLANES, 3))
     for i in range(N):
