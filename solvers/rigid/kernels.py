@@ -1083,6 +1083,22 @@ def substeps_for_frame(frame_dt, max_dt, limit, grav, S, F, K, sleep):
     return n, imax
 
 
+# Copies as loops: an array-to-array slice assignment compiles Numba's shape-mismatch
+# error formatting (its string machinery: seconds of a cold start) for a check these
+# same-shape copies never need.
+@njit(cache=True, nogil=True)
+def _copy1(dst, src):
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, nogil=True)
+def _copy2(dst, src):
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
 @njit(cache=True, nogil=True)
 def run_frames(
     f0,
@@ -1143,10 +1159,10 @@ def run_frames(
             status[2] = imax
             status[4] = n
             return
-        S0[:] = S
-        sl0[:] = sleep
-        st0[:] = sleep_t
-        w0[:] = warm
+        _copy2(S0, S)
+        _copy1(sl0, sleep)
+        _copy1(st0, sleep_t)
+        _copy1(w0, warm)
         advance(
             n,
             frame_dt / n,
@@ -1188,13 +1204,13 @@ def run_frames(
             status[2] = out[1]
             status[3] = out[2]
             if out[0] == STATUS_OVERFLOW:
-                S[:] = S0
-                sleep[:] = sl0
-                sleep_t[:] = st0
+                _copy2(S, S0)
+                _copy1(sleep, sl0)
+                _copy1(sleep_t, st0)
                 warm[:] = 0.0
             return
-        o_state[f] = S
-        o_count[f] = ncount
+        _copy2(o_state[f], S)
+        _copy1(o_count[f], ncount)
         for i in range(N):
             o_sleep[f, i] = sleep[i] != 0
         o_pen[f] = out[4]
