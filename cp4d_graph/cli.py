@@ -282,19 +282,20 @@ def _cmd_status(args) -> int:
     for name in names:
         rec = read_index(store, name)
         live = beats.get(name, [])
+        alive = [hb for hb in live if hb["state"] == "running"]
         if rec is None:
-            if live:
+            if alive:
                 running += 1
                 print(f"{name}: running (first build)")
             else:
-                print(f"{name}: not built")
+                print(f"{name}: not built" + (" (its build died)" if live else ""))
                 failed += 1
         else:
             failed += rec["status"] != "ok"
             print(
                 f"{name}: {rec['status']}  (updated {rec.get('updated')}, pipeline {rec.get('pipeline')})"
             )
-            running += bool(live)
+            running += bool(alive)
         for hb in live:
             print(f"  {'STALE' if hb['state'] == 'stale' else 'running'}: {describe_heartbeat(hb)}")
         if rec is None:

@@ -157,9 +157,10 @@ def storage_encoding(var) -> dict[str, Any]:
         )
     keep = var.attrs.get(KEEPBITS_ATTR)
     if keep is not None and var.dtype.kind == "f":
-        import numcodecs.zarr3
+        from zarr.codecs.numcodecs import BitRound
 
-        enc["filters"] = [numcodecs.zarr3.BitRound(keepbits=int(keep))]
+        _quiet()
+        enc["filters"] = [BitRound(keepbits=int(keep))]
     return enc
 
 
