@@ -105,8 +105,8 @@ def solver_work(params: dict[str, Any]) -> list[SolverWork]:
             if e:
                 stop = e["stop"] if e["stop"] is not None else params["time"]["duration"]
                 window = max(0.0, min(stop, params["time"]["duration"]) - e["start"])
-                area = math.pi * e["radius"] ** 2
-                n += int(min(pbd["max_particles"], area * e["rate"] * window / spacing[o] ** 3))
+                # rate: m^3/s of fluid through the nozzle, one particle per spacing^3
+                n += int(min(pbd["max_particles"], e["rate"] * window / spacing[o] ** 3))
         n_sub = max(1, math.ceil((1.0 / fps) / pr.max_dt - 1e-9))
         out.append(SolverWork("pbd", n, n_sub, frames, int(pbd["iterations"])))
     if by["rigid"]:
