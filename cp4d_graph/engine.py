@@ -706,6 +706,8 @@ def build(
                 if cluster is not None:
                     cluster.close()
         else:
+            if pipeline.warmup is not None:
+                pipeline.warmup({spec.node.name for spec in the_plan.tasks.values()})
             global _BARS
             _BARS = prog.bars if prog.bars.enabled else None
             try:

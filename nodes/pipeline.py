@@ -14,6 +14,7 @@ from nodes.lift import lift
 from nodes.metrics import metrics
 from nodes.render import render_node
 from nodes.simulate import simulate
+from nodes.warmup import start as start_warmup
 
 PIPELINE = Pipeline(
     "cp4d",
@@ -22,6 +23,7 @@ PIPELINE = Pipeline(
     doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
     estimate=describe,
     calibrate=measured_rates,
+    warmup=start_warmup,
 )
 
 
