@@ -21,9 +21,18 @@ from typing import Any
 
 from solvers.errors import ConfigError
 
+from . import progress
 from .contract import _MISSING, Artifact, Node, NodeContext
 from .events import CacheEvent, EventKind, MissReason, explain_miss
-from .index import StageRecord, StageStatus, check_scene_name, read_index, update_index
+from .index import (
+    Heartbeat,
+    StageRecord,
+    StageStatus,
+    check_scene_name,
+    heartbeats,
+    read_index,
+    update_index,
+)
 from .keys import RESULT_LIBS, KeyParts, UnhashableValueError, encode, lib_versions
 from .pipeline import Pipeline, Scene, SceneFailure, lookup
 from .store import (
@@ -165,7 +174,11 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
         try:
             apply_numba_threads(spec.numba_threads)
             t0 = time.perf_counter()
-            with RssSampler() as rss:
+            with (
+                RssSampler() as rss,
+                Heartbeat(store, spec.scene, name, spec.key) as beat,
+                progress.reporting(_sink(spec, beat)),
+            ):
                 out = spec.node(ctx, **inputs, **spec.params)
             art = out if isinstance(out, Artifact) else Artifact(out)
             ds = art.dataset()
@@ -202,6 +215,22 @@ def compute(spec: TaskSpec, events: list[dict[str, Any]] | None = None) -> bool:
             shutil.rmtree(staging, ignore_errors=True)
             raise
     return True
+
+
+def _sink(spec: TaskSpec, beat: Heartbeat) -> progress.Sink:
+    """Where a running node's frame reports go: its heartbeat, and the bars when this
+    process draws them (a local build on a terminal; cluster workers only beat)."""
+    bars = _BARS
+
+    def sink(done: int, total: int, substeps: int) -> None:
+        beat.tick(done, total, substeps)
+        if bars is not None:
+            bars.tick(spec.tkey, f"{spec.scene} {spec.node.name}", done, total, substeps)
+
+    return sink
+
+
+_BARS: progress.Bars | None = None  # set by build() for a local build with bars
 
 
 def run_task(spec: TaskSpec, *deps: TaskResult) -> TaskResult:
@@ -448,9 +477,14 @@ def plan(
 
 # --------------------------------------------------------------------------- execution
 class Progress:
-    """Overall and per-node progress on stderr (rate-limited)."""
+    """Overall and per-node progress on stderr.
 
-    def __init__(self, plan: Plan, enabled: bool = True, stream=None) -> None:
+    On a terminal: tqdm bars (overall, one per stage, one per running task with its
+    frames, substeps/s and ETA; see cp4d_graph/progress.py). Elsewhere (a log file, CI):
+    one line at most every second. Nothing with ``enabled=False`` (``-q``).
+    """
+
+    def __init__(self, plan: Plan, enabled: bool = True, stream=None, bars: bool | None = None):
         self.total: dict[str, int] = {}
         for spec in plan.tasks.values():
             self.total[spec.node.name] = self.total.get(spec.node.name, 0) + 1
@@ -458,12 +492,21 @@ class Progress:
         self.failed = 0
         self.enabled = enabled and bool(plan.tasks)
         self.stream = stream or sys.stderr
+        draw = progress.is_terminal(self.stream) if bars is None else bars
+        self.bars = progress.Bars(self.total, self.stream, enabled=self.enabled and draw)
         self.t0 = time.perf_counter()
         self.last = 0.0
 
-    def update(self, result: TaskResult) -> None:
+    def note(self, text: str) -> None:
+        if self.enabled:
+            self.bars.note(text)
+
+    def update(self, result: TaskResult, tkey: str = "") -> None:
         self.done[result.node] += 1
         self.failed += result.status != StageStatus.OK
+        if self.bars.enabled:
+            self.bars.finished(tkey, result.node)
+            return
         now = time.perf_counter()
         finished = sum(self.done.values()) == sum(self.total.values())
         if self.enabled and (finished or now - self.last > 1.0):
@@ -476,6 +519,20 @@ class Progress:
                 file=self.stream,
                 flush=True,
             )
+
+    def close(self) -> None:
+        self.bars.close()
+
+
+def _poll_heartbeats(store: ArtifactStore, bars: progress.Bars, stop: threading.Event) -> None:
+    """Feed the bars from the store's heartbeats (workers of a cluster cannot draw)."""
+    while not stop.wait(1.0):
+        for hbs in heartbeats(store).values():
+            for hb in hbs:
+                if hb["state"] == "running" and hb.get("total"):
+                    tkey = f"{hb['stage']}-{hb['key']}"
+                    label = f"{hb['scene']} {hb['stage']}"
+                    bars.tick(tkey, label, hb["done"], hb["total"], hb.get("substeps", 0))
 
 
 # Imported lazily *inside* tasks by the engine or by xarray's to_zarr (which probes
@@ -550,7 +607,7 @@ class _Recorder:
 
     def on_result(self, tkey: str, result: TaskResult) -> None:
         self.results[tkey] = result
-        self.progress.update(result)
+        self.progress.update(result, tkey)
         for ev in result.events:
             e = CacheEvent.from_json(ev)
             self.corrupt[(e.node, e.key)] = e
@@ -646,14 +703,7 @@ def build(
     """
     t0 = time.perf_counter()
     store = store if isinstance(store, ArtifactStore) else ArtifactStore(store)
-    store.ensure()
-    if scheduler:
-        tplan = None
-        nthreads = numba_threads or 1
-    else:
-        tplan = plan_threads(cores, threads, numba_threads, workers)
-        nthreads = tplan.numba_threads
-    selected = pipeline.upto(list(until) if until else None)
+    selected = pipeline.upto(list(until) if until else None)  # a bad --until writes nothing
     rest_nodes = [n for n in selected if n.name not in pipeline.prelude]
     # Any later stage of an expand scene needs its whole prelude (the params come from it).
     pre_nodes = [
@@ -661,12 +711,22 @@ def build(
     ]
     # Scene names are checked and --only applied once, for both phases.
     scenes = select_scenes(scenes, only)
-    with _Executor(tplan, workers, scheduler, progress) as run:
+    # How many chains can run at once: one per scene (when scenes are fewer than cores,
+    # the solvers get the rest as Numba threads).
+    width = max(1, sum(isinstance(s, Scene) for s in scenes))
+    if scheduler:
+        tplan = None
+        nthreads = numba_threads or 1
+    else:
+        tplan = plan_threads(cores, threads, numba_threads, workers, width=width)
+        nthreads = tplan.numba_threads
+    store.ensure()  # after every input check: bad input leaves no store behind
+    with _Executor(pipeline, tplan, workers, scheduler, progress) as run:
         if pre_nodes:
             waiting = [s for s in scenes if isinstance(s, Scene) and s.expand]
             first = plan(pipeline, waiting, store, verify=verify,
                          numba_threads=nthreads, nodes=pre_nodes)  # fmt: skip
-            rec1 = run(first, store, pipeline.name)
+            rec1 = run(first, store)
         else:
             first, rec1 = Plan([], {}, {}), None
         prior = {sp.scene.name: sp for sp in first.scenes}
@@ -696,7 +756,7 @@ def build(
         second = plan(pipeline, second_scenes, store, verify=verify, numba_threads=nthreads,
                       nodes=rest_nodes, prior=prior)  # fmt: skip
         second.scenes.extend(done)
-        rec2 = run(second, store, pipeline.name) if (rest_nodes or second_scenes) else None
+        rec2 = run(second, store) if (rest_nodes or second_scenes) else None
     results = {**(rec1.results if rec1 else {}), **(rec2.results if rec2 else {})}
     executed = sum(r.executed for r in results.values())
     events = (rec1.events if rec1 else []) + (rec2.events if rec2 else [])
@@ -708,9 +768,11 @@ def build(
 
 
 class _Executor:
-    """Runs plans on local threads or one Dask client kept open across build phases."""
+    """Runs plans on local threads or one Dask client kept open across build phases,
+    with the progress bars (and, on a cluster, the heartbeat poller that feeds them)."""
 
-    def __init__(self, tplan, workers, scheduler, progress: bool) -> None:
+    def __init__(self, pipeline: Pipeline, tplan, workers, scheduler, progress: bool) -> None:
+        self.pipeline = pipeline
         self.tplan, self.workers, self.scheduler = tplan, workers, scheduler
         self.progress = progress
         self.client = self.cluster = None
@@ -718,7 +780,7 @@ class _Executor:
     def __enter__(self) -> _Executor:
         return self
 
-    def _client(self):
+    def _client(self, prog: Progress):
         if self.client is None:
             from distributed import Client, LocalCluster
 
@@ -732,19 +794,40 @@ class _Executor:
                     dashboard_address=":0",
                 )
                 self.client = Client(self.cluster)
-            if self.progress:
-                print(f"cp4d: dashboard {self.client.dashboard_link}", file=sys.stderr)
+            prog.note(f"cp4d: dashboard {self.client.dashboard_link}")
             self.client.run(_preimport)  # same import race inside multi-threaded workers
         return self.client
 
-    def __call__(self, the_plan: Plan, store: ArtifactStore, pipeline: str) -> _Recorder:
-        rec = _Recorder(the_plan, store, pipeline, Progress(the_plan, self.progress))
+    def __call__(self, the_plan: Plan, store: ArtifactStore) -> _Recorder:
+        global _BARS
+        prog = Progress(the_plan, self.progress)
+        rec = _Recorder(the_plan, store, self.pipeline.name, prog)
         rec.start()
-        if the_plan.tasks:
+        try:
+            if not the_plan.tasks:
+                return rec
             if self.scheduler or (self.workers and self.workers >= 1):
-                _execute_distributed(the_plan, self._client(), rec.on_result)
+                client = self._client(prog)
+                stop = threading.Event()
+                poller = threading.Thread(
+                    target=_poll_heartbeats, args=(store, prog.bars, stop), daemon=True
+                )
+                if prog.bars.enabled:
+                    poller.start()
+                try:
+                    _execute_distributed(the_plan, client, rec.on_result)
+                finally:
+                    stop.set()
             else:
-                _execute_local(the_plan, self.tplan.threads, rec.on_result)
+                if self.pipeline.warmup is not None:
+                    self.pipeline.warmup({spec.node.name for spec in the_plan.tasks.values()})
+                _BARS = prog.bars if prog.bars.enabled else None
+                try:
+                    _execute_local(the_plan, self.tplan.threads, rec.on_result)
+                finally:
+                    _BARS = None
+        finally:
+            prog.close()
         return rec
 
     def __exit__(self, *exc: object) -> None:
@@ -754,13 +837,19 @@ class _Executor:
             self.cluster.close()
 
 
-def load_scenes(pipeline: Pipeline, path: str | Path, dataset: bool) -> list[Scene | SceneFailure]:
-    """One scene file (``cp4d run``) or a dataset file (``cp4d build``)."""
+def load_scenes(
+    pipeline: Pipeline,
+    path: str | Path,
+    dataset: bool,
+    overrides: Mapping[str, Any] | None = None,
+) -> list[Scene | SceneFailure]:
+    """One scene file (``cp4d run``) or a dataset file (``cp4d build``); ``overrides``
+    (e.g. ``--preset``) win over every file and dataset entry."""
     from .pipeline import load_dataset
 
     if dataset:
-        return load_dataset(Path(path), pipeline)[0]
-    return [pipeline.load_scene(Path(path).resolve(), {}, {})]
+        return load_dataset(Path(path), pipeline, overrides)[0]
+    return [pipeline.load_scene(Path(path).resolve(), {}, dict(overrides or {}))]
 
 
 def open_scene(store: ArtifactStore | str, scene: str, *, verify: bool = True) -> Mapping[str, Any]:

@@ -145,6 +145,14 @@ class Pipeline:
     # (text, defaults, overrides, root) -> Scene: a prompt given instead of a scene file
     # (``cp4d run "TEXT"``, a dataset's ``prompts:``); None: the pipeline takes no prompts.
     load_prompt: Callable[..., Scene] | None = None
+    # (scene params, Numba threads, measured rates or None) -> (line, seconds) or None:
+    # what `cp4d run` prints before a stage that takes long (see nodes/estimate.py).
+    estimate: Callable[..., tuple[str, float] | None] | None = None
+    # store -> {solver: rate}: rates measured by the artifacts already in a store.
+    calibrate: Callable[[Any], dict[str, float]] | None = None
+    # {stages about to run} -> None: a local build calls it before running anything
+    # (the spine compiles its renderer in a second process meanwhile: nodes/warmup.py).
+    warmup: Callable[[set[str]], Any] | None = None
     _by_name: dict[str, Node] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -224,8 +232,11 @@ def load_pipeline(spec: str | None = None) -> Pipeline:
 _DATASET_KEYS = {"name", "defaults", "scenes", "prompts"}
 
 
-def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFailure], str]:
-    """Read a dataset file: ``scenes`` (paths, or ``{file, overrides}``) and ``defaults``.
+def load_dataset(
+    path: Path, pipeline: Pipeline, extra: Mapping[str, Any] | None = None
+) -> tuple[list[Scene | SceneFailure], str]:
+    """Read a dataset file: ``scenes`` (paths, or ``{file, overrides}``) and ``defaults``;
+    ``extra`` overrides (the command line's, e.g. ``--preset``) win over every entry's.
 
     Scene paths are relative to the dataset file. A scene that fails to load becomes a
     :class:`SceneFailure` (the build records it and goes on); a malformed dataset file
@@ -253,10 +264,10 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     names: dict[str, Path] = {}
     for i, entry in enumerate(entries):
         if isinstance(entry, dict) and "prompt" in entry:
-            scene = _dataset_prompt(path, i, entry, defaults, pipeline)
+            scene = _dataset_prompt(path, i, entry, defaults, pipeline, extra)
         else:
             # A bad entry is a failed scene of its own: it never stops the others.
-            scene = _dataset_entry(path, i, entry, defaults, pipeline)
+            scene = _dataset_entry(path, i, entry, defaults, pipeline, extra)
         if scene.name in names:
             err = ConfigError(
                 f"{path}: scene name {scene.name!r} is used by both {names[scene.name]} and "
@@ -268,18 +279,22 @@ def load_dataset(path: Path, pipeline: Pipeline) -> tuple[list[Scene | SceneFail
     return out, str(data.get("name", path.stem))
 
 
-def _dataset_prompt(path: Path, i: int, entry: Mapping[str, Any], defaults, pipeline: Pipeline):
+def _dataset_prompt(
+    path: Path, i: int, entry: Mapping[str, Any], defaults, pipeline: Pipeline, extra=None
+):
     """A dataset entry ``{prompt: TEXT, name?, overrides?}`` (or a string under ``prompts``)."""
     if pipeline.load_prompt is None:
         raise ConfigError(
             f"{path}: entry {i} is a prompt, but pipeline {pipeline.name!r} takes none"
         )
-    extra = set(entry) - {"prompt", "name", "overrides"}
-    if extra or not isinstance(entry["prompt"], str):
+    unknown = set(entry) - {"prompt", "name", "overrides"}
+    if unknown or not isinstance(entry["prompt"], str):
         raise ConfigError(
             f"{path}: entry {i}: a prompt entry is {{prompt: TEXT, name?, overrides?}} (got {dict(entry)!r})"
         )
     over = dict(entry.get("overrides") or {})
+    if extra:
+        over = deep_merge(over, extra)
     if entry.get("name"):
         over["name"] = entry["name"]
     try:
@@ -290,7 +305,7 @@ def _dataset_prompt(path: Path, i: int, entry: Mapping[str, Any], defaults, pipe
 
 
 def _dataset_entry(
-    path: Path, i: int, entry: Any, defaults: Mapping[str, Any], pipeline: Pipeline
+    path: Path, i: int, entry: Any, defaults: Mapping[str, Any], pipeline: Pipeline, extra=None
 ) -> Scene | SceneFailure:
     """Load the dataset's ``scenes[i]``; any problem becomes a :class:`SceneFailure`."""
     overrides: Any = {}
@@ -308,7 +323,8 @@ def _dataset_entry(
         return SceneFailure(f"scenes[{i}]", path, err)
     scene_path = (path.parent / entry).resolve()
     try:
-        scene = pipeline.load_scene(scene_path, defaults, overrides)
+        over = deep_merge(overrides, extra) if extra else overrides
+        scene = pipeline.load_scene(scene_path, defaults, over)
         check_scene_name(scene.name)
         return scene
     except Exception as exc:  # noqa: BLE001 - recorded per scene, the build goes on

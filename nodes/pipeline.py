@@ -9,12 +9,14 @@ from __future__ import annotations
 from cp4d_graph.pipeline import Pipeline
 from cp4d_graph.scene.params import engine_scene, prompt_scene
 from nodes.compose import compose
+from nodes.estimate import describe, measured_rates
 from nodes.lift import lift
 from nodes.metrics import metrics
 from nodes.plan import expand, plan
 from nodes.refine import refine
 from nodes.render import render_node
 from nodes.simulate import simulate
+from nodes.warmup import start as start_warmup
 
 
 def load_spine_scene(path, defaults=None, overrides=None):
@@ -64,6 +66,9 @@ PIPELINE = Pipeline(
     prelude=("plan",),
     expand=expand,
     load_prompt=prompt_scene,
+    estimate=describe,
+    calibrate=measured_rates,
+    warmup=start_warmup,
 )
 
 
