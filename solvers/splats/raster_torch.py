@@ -378,3 +378,147 @@ def rasterize_dense_torch(
     D = D.reshape(height, width)
     dep = torch.where(acc > 1e-12, D / acc.clamp_min(1e-12), torch.zeros_like(D))
     return rgb, acc, dep
+
+
+# --- the Numba forward + hand-written backward (solvers.splats.raster_diff) ----------------------
+
+
+def _np64(x) -> np.ndarray:
+    return np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float64)
+
+
+class NumbaRasterize(torch.autograd.Function):
+    """(C (H,W,3) = Σ c α T, T_N (H,W), D (H,W) = Σ z α T) with analytic gradients.
+
+    Inputs: means, scales, quats, opacities (N,), colours (N, 3), sh (N, nb, 3) or None,
+    sh_rotations (N, 3, 3) or None, and ``cfg`` (camera, image size, culling, tile). Everything
+    runs in float64 inside the Numba kernels; outputs and gradients take the dtype of ``means``.
+    """
+
+    @staticmethod
+    def forward(ctx, means, scales, quats, opacities, colors, sh, sh_rot, cfg):  # noqa: D102
+        from solvers.splats import raster_diff as rd
+
+        m, s, q, o, c = (_np64(x) for x in (means, scales, quats, opacities, colors))
+        check_inputs(m, s, q, o, c)
+        V, K, W, H = cfg["viewmat"], cfg["intr"], cfg["width"], cfg["height"]
+        sh_np = _np64(sh) if sh is not None else None
+        rot_np = _np64(sh_rot) if sh_rot is not None else np.zeros((1, 3, 3))
+        vc = c
+        if sh_np is not None:
+            vc = rd.sh_forward(c, sh_np, m, cfg["cam_center"], rot_np, sh_rot is not None)
+        mean2d, conic, depth, radius = project_gaussians(
+            m, s, q, V, K, W, H, cfg["near"], cfg["far"]
+        )
+        order = depth_order(depth, radius)
+        offsets, ids = bin_gaussians(mean2d, radius, order, W, H, cfg["tile"])
+        C, Tn, D, last, n_used = rd.raster_forward(
+            mean2d, conic, depth, radius, o, vc, offsets, ids, W, H, cfg["tile"]
+        )
+        ctx.cfg = cfg
+        ctx.arrays = (m, s, q, o, c, sh_np, rot_np, vc, mean2d, conic, depth, radius)
+        ctx.lists = (offsets, ids, Tn, last, n_used)
+        ctx.has_sh, ctx.has_rot = sh is not None, sh_rot is not None
+        ctx.dtype = means.dtype
+        if cfg["stats"] is not None:
+            cfg["stats"].update(n_visible=int(order.shape[0]), n_pairs=int(n_used.sum()))
+        out = (torch.from_numpy(x).to(means.dtype) for x in (C, Tn, D))
+        return tuple(out)
+
+    @staticmethod
+    def backward(ctx, gC, gT, gD):  # noqa: D102
+        from solvers.splats import raster_diff as rd
+
+        cfg = ctx.cfg
+        m, s, q, o, c, sh_np, rot_np, vc, mean2d, conic, depth, radius = ctx.arrays
+        offsets, ids, Tn, last, n_used = ctx.lists
+        H, W = Tn.shape
+        z = np.zeros
+        gC = _np64(gC) if gC is not None else z((H, W, 3))
+        gT = _np64(gT) if gT is not None else z((H, W))
+        gD = _np64(gD) if gD is not None else z((H, W))
+        gp = rd.raster_backward(mean2d, conic, depth, radius, o, vc, offsets, ids, Tn, last,
+                                n_used, gC, gT, gD, W, H, cfg["tile"])  # fmt: skip
+        g2 = rd.reduce_pairs(gp, ids, offsets, n_used, m.shape[0])
+        g_m, g_s, g_q = rd.project_backward(m, s, q, cfg["viewmat"], cfg["intr"], W, H, radius, g2)
+        g_c, g_sh, g_rot = g2[:, 6:9], None, None
+        if ctx.has_sh:
+            g_c, g_sh, g_m_sh, g_rot = rd.sh_backward(
+                c, sh_np, m, cfg["cam_center"], rot_np, ctx.has_rot, np.ascontiguousarray(g_c)
+            )
+            g_m = g_m + g_m_sh
+        dt = ctx.dtype
+        t = lambda x: None if x is None else torch.from_numpy(np.ascontiguousarray(x)).to(dt)  # noqa: E731
+        return (t(g_m), t(g_s), t(g_q), t(g2[:, 5]), t(g_c), t(g_sh) if ctx.has_sh else None,
+                t(g_rot) if ctx.has_rot else None, None)  # fmt: skip
+
+
+def rasterize_numba(
+    means: torch.Tensor,
+    scales: torch.Tensor,
+    quats: torch.Tensor,
+    opacities: torch.Tensor,
+    colors: torch.Tensor,
+    viewmat,
+    intr,
+    width: int,
+    height: int,
+    background=(0.0, 0.0, 0.0),
+    near: float = 0.01,
+    far: float = 1e4,
+    tile: int = TILE,
+    checkpoint: bool = False,
+    stats: dict | None = None,
+    sh: torch.Tensor | None = None,
+    sh_rotations: torch.Tensor | None = None,
+):
+    """``rasterize_torch``'s drop-in: the same call and results, Numba kernels with hand-written
+    gradients (``solvers.splats.raster_diff``) instead of autograd through torch ops.
+
+    Gradients reach means, scales, quats, opacities, colours, ``sh``, ``sh_rotations`` and a
+    background tensor; per-object S, P, q reach them through ``apply_object_transforms`` /
+    ``similarity_transform`` as with the torch version. Nothing per (pixel, Gaussian) is kept, so
+    memory is always bounded (``checkpoint`` is accepted for the signature and has no effect).
+    ``stats`` receives ``n_visible`` and ``n_pairs`` (tile-Gaussian pairs composited).
+    """
+    del checkpoint
+    width, height, tile = int(width), int(height), int(tile)
+    viewmat = np.ascontiguousarray(viewmat, dtype=np.float64)
+    cfg = {"viewmat": viewmat, "intr": np.ascontiguousarray(intr, dtype=np.float64),
+           "width": width, "height": height, "near": float(near), "far": float(far),
+           "tile": tile, "stats": stats, "cam_center": -viewmat[:3, :3].T @ viewmat[:3, 3]}  # fmt: skip
+    rot = None
+    if sh is not None:
+        if sh.ndim != 3 or sh.shape[0] != means.shape[0] or sh.shape[2] != 3:
+            raise ConfigError(
+                f"rasterize_numba: sh must have shape ({means.shape[0]}, n_coeff, 3), "
+                f"got {tuple(sh.shape)}"
+            )
+        sh_degree(sh.shape[1])  # names a bad coefficient count
+        if sh_rotations is not None:
+            rot = torch.as_tensor(sh_rotations, dtype=means.dtype)
+            rot = rot.expand(means.shape[0], 3, 3) if rot.ndim == 2 else rot
+    C, Tn, D = NumbaRasterize.apply(
+        means, scales, quats, opacities.reshape(-1), colors, sh, rot, cfg
+    )
+    dt = means.dtype
+    if torch.is_tensor(background):
+        bg = background.to(dt)
+        bg = bg.reshape(1, 1, 3).expand(height, width, 3) if bg.ndim == 1 else bg
+    else:
+        bg = torch.as_tensor(background_image(background, width, height), dtype=dt)
+    rgb = C + Tn[..., None] * bg
+    acc = 1.0 - Tn
+    dep = torch.where(acc > 1e-12, D / acc.clamp_min(1e-12), torch.zeros_like(D))
+    return rgb, acc, dep
+
+
+RASTERIZERS = {"torch": rasterize_torch, "numba": rasterize_numba}
+
+
+def differentiable_rasterizer(name: str = "numba"):
+    """The differentiable rasterizer by name ("numba" or "torch"); both share one signature, so
+    optimisation loops pick it here and swapping is a one-word change."""
+    if name not in RASTERIZERS:
+        raise ConfigError(f"unknown rasterizer {name!r}; choose one of {sorted(RASTERIZERS)}")
+    return RASTERIZERS[name]

@@ -1,0 +1,530 @@
+"""Hand-written forward and backward kernels of the differentiable splat rasterizer (Numba).
+
+Arrays in, arrays out, float64 inside; ``solvers.splats.raster_torch.rasterize_numba`` wraps them
+as a ``torch.autograd.Function`` with the call signature of ``rasterize_torch``. The math is the
+torch reference's (same projection, same tile lists, same termination), so the two agree to
+rounding; the gradients are the analytic ones, as in the 3DGS / gsplat CUDA backward:
+
+- ``sh_forward`` / ``sh_backward``: view colour clip(c + sum_k Y_k(R^T d) f_k, 0, 1) with
+  d = (m - cam) / |m - cam|; gradients to c, f (SH), m (through d) and R.
+- ``raster_forward``: front-to-back compositing per tile (prange over tiles). It saves, per
+  pixel, the final transmittance T_N and ``last`` (one past the tile-list index of the last
+  Gaussian that contributed), and per tile how far the list was walked.
+- ``raster_backward``: each tile walks its list back to front from T_N, recovering
+  T_k = T_{k+1} / (1 - alpha_k) and the colour/depth "behind" k as running sums, so nothing per
+  (pixel, Gaussian) is stored. A tile writes the gradients of its (tile, Gaussian) pairs into
+  the pair's own row: no two tiles write the same memory, so tiles run in parallel without races
+  or atomics. ``reduce_pairs`` then sums each Gaussian's rows in tile order, a fixed order, so the
+  gradients are bit-identical for any number of threads.
+- ``project_backward``: the EWA chain (conic -> 2D covariance -> J W R S -> mean, scale,
+  quaternion), per Gaussian.
+
+Gradient rows of 2D quantities (``G2D`` columns): mean2d x, y; conic A, B, C (Σ'⁻¹ =
+[[A, B], [B, C]]); opacity; view colour r, g, b; camera depth z.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from solvers.splats.projection import LOWPASS, clamp_limits, footprint_bounds
+from solvers.splats.raster_numba import ALPHA_MAX, ALPHA_MIN, T_MIN
+from solvers.splats.sh import C1, C2, C3
+
+G2D = 10  # columns of the per-Gaussian 2D gradient: mu, mv, A, B, C, opacity, r, g, b, z
+_CHUNK = 256  # Gaussians per parallel chunk (scratch arrays allocated once per chunk)
+
+
+# --- spherical harmonics -----------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _sh_basis(x, y, z, nb, Y, dY):
+    """Basis values Y[k] of degrees 1..3 (the 3DGS order of ``sh._basis_terms``) and their
+    partial derivatives dY[k, :] with respect to x, y, z (the direction taken as free)."""
+    Y[0], Y[1], Y[2] = -C1 * y, C1 * z, -C1 * x
+    dY[0, 0], dY[0, 1], dY[0, 2] = 0.0, -C1, 0.0
+    dY[1, 0], dY[1, 1], dY[1, 2] = 0.0, 0.0, C1
+    dY[2, 0], dY[2, 1], dY[2, 2] = -C1, 0.0, 0.0
+    if nb <= 3:
+        return
+    xx, yy, zz = x * x, y * y, z * z
+    Y[3] = C2[0] * x * y
+    dY[3, 0], dY[3, 1], dY[3, 2] = C2[0] * y, C2[0] * x, 0.0
+    Y[4] = C2[1] * y * z
+    dY[4, 0], dY[4, 1], dY[4, 2] = 0.0, C2[1] * z, C2[1] * y
+    Y[5] = C2[2] * (2.0 * zz - xx - yy)
+    dY[5, 0], dY[5, 1], dY[5, 2] = -2.0 * C2[2] * x, -2.0 * C2[2] * y, 4.0 * C2[2] * z
+    Y[6] = C2[3] * x * z
+    dY[6, 0], dY[6, 1], dY[6, 2] = C2[3] * z, 0.0, C2[3] * x
+    Y[7] = C2[4] * (xx - yy)
+    dY[7, 0], dY[7, 1], dY[7, 2] = 2.0 * C2[4] * x, -2.0 * C2[4] * y, 0.0
+    if nb <= 8:
+        return
+    Y[8] = C3[0] * y * (3.0 * xx - yy)
+    dY[8, 0], dY[8, 1], dY[8, 2] = 6.0 * C3[0] * x * y, C3[0] * (3.0 * xx - 3.0 * yy), 0.0
+    Y[9] = C3[1] * x * y * z
+    dY[9, 0], dY[9, 1], dY[9, 2] = C3[1] * y * z, C3[1] * x * z, C3[1] * x * y
+    Y[10] = C3[2] * y * (4.0 * zz - xx - yy)
+    dY[10, 0] = -2.0 * C3[2] * x * y
+    dY[10, 1] = C3[2] * (4.0 * zz - xx - 3.0 * yy)
+    dY[10, 2] = 8.0 * C3[2] * y * z
+    Y[11] = C3[3] * z * (2.0 * zz - 3.0 * xx - 3.0 * yy)
+    dY[11, 0] = -6.0 * C3[3] * x * z
+    dY[11, 1] = -6.0 * C3[3] * y * z
+    dY[11, 2] = C3[3] * (6.0 * zz - 3.0 * xx - 3.0 * yy)
+    Y[12] = C3[4] * x * (4.0 * zz - xx - yy)
+    dY[12, 0] = C3[4] * (4.0 * zz - 3.0 * xx - yy)
+    dY[12, 1] = -2.0 * C3[4] * x * y
+    dY[12, 2] = 8.0 * C3[4] * x * z
+    Y[13] = C3[5] * z * (xx - yy)
+    dY[13, 0], dY[13, 1], dY[13, 2] = 2.0 * C3[5] * x * z, -2.0 * C3[5] * y * z, C3[5] * (xx - yy)
+    Y[14] = C3[6] * x * (xx - 3.0 * yy)
+    dY[14, 0], dY[14, 1], dY[14, 2] = C3[6] * (3.0 * xx - 3.0 * yy), -6.0 * C3[6] * x * y, 0.0
+
+
+@njit(cache=True, nogil=True)
+def _view_dir(means, i, cam, rot, has_rot):
+    """(unit direction d, |m - cam| clamped at 1e-12, d' = R^T d) for Gaussian i."""
+    vx, vy, vz = means[i, 0] - cam[0], means[i, 1] - cam[1], means[i, 2] - cam[2]
+    nrm = max(math.sqrt(vx * vx + vy * vy + vz * vz), 1e-12)
+    dx, dy, dz = vx / nrm, vy / nrm, vz / nrm
+    if has_rot:
+        ex = rot[i, 0, 0] * dx + rot[i, 1, 0] * dy + rot[i, 2, 0] * dz
+        ey = rot[i, 0, 1] * dx + rot[i, 1, 1] * dy + rot[i, 2, 1] * dz
+        ez = rot[i, 0, 2] * dx + rot[i, 1, 2] * dy + rot[i, 2, 2] * dz
+        return dx, dy, dz, nrm, ex, ey, ez
+    return dx, dy, dz, nrm, dx, dy, dz
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def sh_forward(colors, sh, means, cam, rot, has_rot: bool):
+    """View colours (N, 3): clip(colors + sum_k Y_k(d') sh[:, k], 0, 1). ``sh`` (N, nb, 3)."""
+    n, nb = sh.shape[0], sh.shape[1]
+    out = np.empty((n, 3))
+    for ch in prange((n + _CHUNK - 1) // _CHUNK):
+        Y = np.empty(15)
+        dY = np.empty((15, 3))
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            _, _, _, _, ex, ey, ez = _view_dir(means, i, cam, rot, has_rot)
+            _sh_basis(ex, ey, ez, nb, Y, dY)
+            for c in range(3):
+                v = colors[i, c]
+                for k in range(nb):
+                    v += Y[k] * sh[i, k, c]
+                out[i, c] = min(max(v, 0.0), 1.0)
+    return out
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def sh_backward(colors, sh, means, cam, rot, has_rot: bool, g_view):
+    """Adjoint of ``sh_forward``: (g_colors, g_sh, g_means (through d), g_rot (N, 3, 3)).
+
+    The clip passes the gradient where 0 <= value <= 1 (torch.clamp's convention)."""
+    n, nb = sh.shape[0], sh.shape[1]
+    g_col = np.zeros((n, 3))
+    g_sh = np.zeros((n, nb, 3))
+    g_m = np.zeros((n, 3))
+    g_rot = np.zeros((n, 3, 3))
+    for ch in prange((n + _CHUNK - 1) // _CHUNK):
+        Y = np.empty(15)
+        dY = np.empty((15, 3))
+        ge = np.empty(3)
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            dx, dy, dz, nrm, ex, ey, ez = _view_dir(means, i, cam, rot, has_rot)
+            _sh_basis(ex, ey, ez, nb, Y, dY)
+            ge[0] = ge[1] = ge[2] = 0.0
+            for c in range(3):
+                v = colors[i, c]
+                for k in range(nb):
+                    v += Y[k] * sh[i, k, c]
+                if v < 0.0 or v > 1.0:
+                    continue
+                g = g_view[i, c]
+                g_col[i, c] = g
+                for k in range(nb):
+                    g_sh[i, k, c] = Y[k] * g
+                    w = sh[i, k, c] * g
+                    ge[0] += w * dY[k, 0]
+                    ge[1] += w * dY[k, 1]
+                    ge[2] += w * dY[k, 2]
+            # d'_j = sum_i R_ij d_i
+            if has_rot:
+                d = (dx, dy, dz)
+                gdx = rot[i, 0, 0] * ge[0] + rot[i, 0, 1] * ge[1] + rot[i, 0, 2] * ge[2]
+                gdy = rot[i, 1, 0] * ge[0] + rot[i, 1, 1] * ge[1] + rot[i, 1, 2] * ge[2]
+                gdz = rot[i, 2, 0] * ge[0] + rot[i, 2, 1] * ge[1] + rot[i, 2, 2] * ge[2]
+                for a in range(3):
+                    for b in range(3):
+                        g_rot[i, a, b] = d[a] * ge[b]
+            else:
+                gdx, gdy, gdz = ge[0], ge[1], ge[2]
+            # d = v / |v|, unless |v| was clamped at 1e-12 (then d = v / 1e-12)
+            if nrm > 1e-12:
+                dot = dx * gdx + dy * gdy + dz * gdz
+                g_m[i, 0] = (gdx - dx * dot) / nrm
+                g_m[i, 1] = (gdy - dy * dot) / nrm
+                g_m[i, 2] = (gdz - dz * dot) / nrm
+            else:
+                g_m[i, 0], g_m[i, 1], g_m[i, 2] = gdx / nrm, gdy / nrm, gdz / nrm
+    return g_col, g_sh, g_m, g_rot
+
+
+# --- compositing -------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _ellipse_k(op):
+    """alpha >= 1/255 only where Q = a dx^2 + 2 b dx dy + c dy^2 <= K (with a safety margin;
+    the exact alpha test still decides). The same expression as ``composite_tiles``."""
+    return 2.0 * math.log(op / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
+
+
+@njit(cache=True, nogil=True)
+def _row_span(mu, mv, a, b, c, K, py, x0, x1):
+    """Pixel range [xa, xb] of row py inside the ellipse Q <= K, cut to [x0, x1] (empty: xa > xb)."""
+    dy = py - mv
+    disc = (b * dy) ** 2 - a * (c * dy * dy - K)
+    if disc < 0.0:
+        return 1, 0
+    sq = math.sqrt(disc)
+    xa = max(x0, int(math.ceil(mu + (-b * dy - sq) / a)))
+    xb = min(x1, int(math.floor(mu + (-b * dy + sq) / a)))
+    return xa, xb
+
+
+@njit(cache=True, nogil=True)
+def _tile_box(t, ntx, tile, width, height):
+    ty0 = (t // ntx) * tile
+    tx0 = (t % ntx) * tile
+    return tx0, min(tx0 + tile, width) - 1, ty0, min(ty0 + tile, height) - 1
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def raster_forward(mean2d, conic, depth, radius, opacity, color, offsets, ids, width, height, tile):
+    """Composite every tile front to back (the decisions of ``composite_tiles``).
+
+    Returns C (H, W, 3) = sum c alpha T (no background), T_N (H, W), D (H, W) = sum z alpha T,
+    last (H, W) int64 (one past the tile-list position of the pixel's last contributor) and
+    n_used (n_tiles,) (list entries walked before the whole tile terminated)."""
+    ntx = (width + tile - 1) // tile
+    nty = (height + tile - 1) // tile
+    C = np.zeros((height, width, 3))
+    Tn = np.ones((height, width))
+    D = np.zeros((height, width))
+    last = np.zeros((height, width), dtype=np.int64)
+    n_used = np.zeros(ntx * nty, dtype=np.int64)
+    for t in prange(ntx * nty):
+        tx0, tx1, ty0, ty1 = _tile_box(t, ntx, tile, width, height)
+        tw = tx1 - tx0 + 1
+        npx = (ty1 - ty0 + 1) * tw
+        n_live = npx
+        T = np.ones(npx)
+        live = np.ones(npx, dtype=np.bool_)
+        lst = np.zeros(npx, dtype=np.int64)
+        Cl = np.zeros((npx, 3))
+        Dl = np.zeros(npx)
+        s = offsets[t]
+        stop = offsets[t + 1]
+        for k in range(s, offsets[t + 1]):
+            if n_live == 0:
+                stop = k
+                break
+            g = ids[k]
+            op = opacity[g]
+            if op < ALPHA_MIN:
+                continue
+            mu, mv = mean2d[g, 0], mean2d[g, 1]
+            a, b, c = conic[g, 0], conic[g, 1], conic[g, 2]
+            x0, x1, y0, y1 = footprint_bounds(mu, mv, radius[g], width, height)
+            x0, x1, y0, y1 = max(x0, tx0), min(x1, tx1), max(y0, ty0), min(y1, ty1)
+            K = _ellipse_k(op)
+            cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
+            z = depth[g]
+            for py in range(y0, y1 + 1):
+                xa, xb = _row_span(mu, mv, a, b, c, K, py, x0, x1)
+                dy = py - mv
+                row = (py - ty0) * tw - tx0
+                for px in range(xa, xb + 1):
+                    p = row + px
+                    if not live[p]:
+                        continue
+                    dx = px - mu
+                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
+                    if power > 0.0:
+                        continue
+                    al = min(ALPHA_MAX, op * math.exp(power))
+                    if al < ALPHA_MIN:
+                        continue
+                    Tp = T[p]
+                    test_T = Tp * (1.0 - al)
+                    if test_T < T_MIN:
+                        live[p] = False
+                        n_live -= 1
+                        continue
+                    w = al * Tp
+                    Cl[p, 0] += cr * w
+                    Cl[p, 1] += cg * w
+                    Cl[p, 2] += cb * w
+                    Dl[p] += z * w
+                    T[p] = test_T
+                    lst[p] = k - s + 1
+        n_used[t] = stop - s
+        for py in range(ty0, ty1 + 1):
+            for px in range(tx0, tx1 + 1):
+                p = (py - ty0) * tw + (px - tx0)
+                C[py, px, 0], C[py, px, 1], C[py, px, 2] = Cl[p, 0], Cl[p, 1], Cl[p, 2]
+                Tn[py, px] = T[p]
+                D[py, px] = Dl[p]
+                last[py, px] = lst[p]
+    return C, Tn, D, last, n_used
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def raster_backward(
+    mean2d, conic, depth, radius, opacity, color, offsets, ids, Tn, last, n_used, gC, gT, gD,
+    width, height, tile,
+):  # fmt: skip
+    """Adjoint of ``raster_forward``: one row of ``G2D`` gradients per (tile, Gaussian) pair.
+
+    With after_k = sum_{j>k} c_j alpha_j T_j (and the same for depth),
+    dC/dalpha_k = c_k T_k - after_k / (1 - alpha_k) and dT_N/dalpha_k = -T_N / (1 - alpha_k).
+    The clamp alpha = min(0.99, o e^power) passes no gradient where it is active."""
+    ntx = (width + tile - 1) // tile
+    nty = (height + tile - 1) // tile
+    gp = np.zeros((ids.shape[0], G2D))
+    for t in prange(ntx * nty):
+        if n_used[t] == 0:
+            continue
+        tx0, tx1, ty0, ty1 = _tile_box(t, ntx, tile, width, height)
+        tw = tx1 - tx0 + 1
+        npx = (ty1 - ty0 + 1) * tw
+        T = np.empty(npx)
+        lst = np.empty(npx, dtype=np.int64)
+        aC = np.zeros((npx, 3))
+        aD = np.zeros(npx)
+        for py in range(ty0, ty1 + 1):
+            for px in range(tx0, tx1 + 1):
+                p = (py - ty0) * tw + (px - tx0)
+                T[p] = Tn[py, px]
+                lst[p] = last[py, px]
+        s = offsets[t]
+        for k in range(s + n_used[t] - 1, s - 1, -1):
+            j = k - s
+            g = ids[k]
+            op = opacity[g]
+            if op < ALPHA_MIN:
+                continue
+            mu, mv = mean2d[g, 0], mean2d[g, 1]
+            a, b, c = conic[g, 0], conic[g, 1], conic[g, 2]
+            x0, x1, y0, y1 = footprint_bounds(mu, mv, radius[g], width, height)
+            x0, x1, y0, y1 = max(x0, tx0), min(x1, tx1), max(y0, ty0), min(y1, ty1)
+            K = _ellipse_k(op)
+            cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
+            z = depth[g]
+            s_mu = s_mv = s_A = s_B = s_C = s_op = s_r = s_g = s_b = s_z = 0.0
+            for py in range(y0, y1 + 1):
+                xa, xb = _row_span(mu, mv, a, b, c, K, py, x0, x1)
+                dy = py - mv
+                row = (py - ty0) * tw - tx0
+                for px in range(xa, xb + 1):
+                    p = row + px
+                    if j >= lst[p]:
+                        continue
+                    dx = px - mu
+                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
+                    if power > 0.0:
+                        continue
+                    e = math.exp(power)
+                    raw = op * e
+                    al = min(ALPHA_MAX, raw)
+                    if al < ALPHA_MIN:
+                        continue
+                    one_m = 1.0 - al
+                    Tk = T[p] / one_m
+                    w = al * Tk
+                    py_, px_ = py, px
+                    g0, g1, g2 = gC[py_, px_, 0], gC[py_, px_, 1], gC[py_, px_, 2]
+                    gd = gD[py_, px_]
+                    d_al = (
+                        g0 * (cr * Tk - aC[p, 0] / one_m)
+                        + g1 * (cg * Tk - aC[p, 1] / one_m)
+                        + g2 * (cb * Tk - aC[p, 2] / one_m)
+                        + gd * (z * Tk - aD[p] / one_m)
+                        - gT[py_, px_] * Tn[py_, px_] / one_m
+                    )
+                    s_r += w * g0
+                    s_g += w * g1
+                    s_b += w * g2
+                    s_z += w * gd
+                    if raw <= ALPHA_MAX:
+                        s_op += d_al * e
+                        d_pw = d_al * al
+                        s_mu += d_pw * (a * dx + b * dy)
+                        s_mv += d_pw * (c * dy + b * dx)
+                        s_A -= 0.5 * d_pw * dx * dx
+                        s_B -= d_pw * dx * dy
+                        s_C -= 0.5 * d_pw * dy * dy
+                    aC[p, 0] += cr * w
+                    aC[p, 1] += cg * w
+                    aC[p, 2] += cb * w
+                    aD[p] += z * w
+                    T[p] = Tk
+            gp[k, 0], gp[k, 1], gp[k, 2], gp[k, 3], gp[k, 4] = s_mu, s_mv, s_A, s_B, s_C
+            gp[k, 5], gp[k, 6], gp[k, 7], gp[k, 8], gp[k, 9] = s_op, s_r, s_g, s_b, s_z
+    return gp
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def reduce_pairs(gp, ids, offsets, n_used, n: int):
+    """Per-Gaussian sums of the pair rows, always in tile order (parallel over the columns, so the
+    order of additions, hence every bit, is independent of the thread count)."""
+    out = np.zeros((n, gp.shape[1]))
+    for col in prange(gp.shape[1]):
+        for t in range(offsets.shape[0] - 1):
+            for k in range(offsets[t], offsets[t] + n_used[t]):
+                out[ids[k], col] += gp[k, col]
+    return out
+
+
+# --- projection --------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def _rotmat(w, x, y, z, R):
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    R[0, 1] = 2.0 * (x * y - w * z)
+    R[0, 2] = 2.0 * (x * z + w * y)
+    R[1, 0] = 2.0 * (x * y + w * z)
+    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    R[1, 2] = 2.0 * (y * z - w * x)
+    R[2, 0] = 2.0 * (x * z - w * y)
+    R[2, 1] = 2.0 * (y * z + w * x)
+    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return n, w, x, y, z
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def project_backward(means, scales, quats, viewmat, intr, width: int, height: int, radius, g2d):
+    """Adjoint of the EWA projection: (g_means, g_scales, g_quats) from the ``G2D`` rows.
+
+    Forward: t = W p + w; J = [[fx/z, 0, -fx u], [0, fy/z, -fy v]] / with u, v = clamp(x/z),
+    clamp(y/z) over z; T = J W; M = R(q/|q|) diag(s); Σ' = T M Mᵀ Tᵀ + 0.3 I;
+    conic = Σ'⁻¹; mean2d = (fx x/z + cx, fy y/z + cy). Clamped u, v pass no gradient."""
+    n = means.shape[0]
+    g_m = np.zeros((n, 3))
+    g_s = np.zeros((n, 3))
+    g_q = np.zeros((n, 4))
+    fx, fy = intr[0], intr[1]
+    lo_x, hi_x, lo_y, hi_y = clamp_limits(intr, width, height)
+    W = viewmat[:3, :3]
+    for ch in prange((n + _CHUNK - 1) // _CHUNK):
+        R = np.empty((3, 3))
+        M = np.empty((3, 3))
+        Tm = np.empty((2, 3))
+        TM = np.empty((2, 3))
+        gTM = np.empty((2, 3))
+        gM = np.empty((3, 3))
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            if radius[i] == 0:
+                continue
+            px, py, pz = means[i, 0], means[i, 1], means[i, 2]
+            tx = W[0, 0] * px + W[0, 1] * py + W[0, 2] * pz + viewmat[0, 3]
+            ty = W[1, 0] * px + W[1, 1] * py + W[1, 2] * pz + viewmat[1, 3]
+            tz = W[2, 0] * px + W[2, 1] * py + W[2, 2] * pz + viewmat[2, 3]
+            qn, qw, qx, qy, qz = _rotmat(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3], R)
+            for r in range(3):
+                for c in range(3):
+                    M[r, c] = R[r, c] * scales[i, c]
+            rx, ry = tx / tz, ty / tz
+            ux = min(max(rx, lo_x), hi_x)
+            uy = min(max(ry, lo_y), hi_y)
+            j00, j02 = fx / tz, -fx * ux / tz
+            j11, j12 = fy / tz, -fy * uy / tz
+            for c in range(3):
+                Tm[0, c] = j00 * W[0, c] + j02 * W[2, c]
+                Tm[1, c] = j11 * W[1, c] + j12 * W[2, c]
+            for r in range(2):
+                for c in range(3):
+                    TM[r, c] = Tm[r, 0] * M[0, c] + Tm[r, 1] * M[1, c] + Tm[r, 2] * M[2, c]
+            a = TM[0, 0] ** 2 + TM[0, 1] ** 2 + TM[0, 2] ** 2 + LOWPASS
+            b = TM[0, 0] * TM[1, 0] + TM[0, 1] * TM[1, 1] + TM[0, 2] * TM[1, 2]
+            c2 = TM[1, 0] ** 2 + TM[1, 1] ** 2 + TM[1, 2] ** 2 + LOWPASS
+            det = a * c2 - b * b
+            # conic (A, B, C) = (c, -b, a) / det
+            gA, gB, gC = g2d[i, 2], g2d[i, 3], g2d[i, 4]
+            d2 = det * det
+            ga = (-c2 * c2 * gA + b * c2 * gB - b * b * gC) / d2
+            gb = (2.0 * b * c2 * gA - (det + 2.0 * b * b) * gB + 2.0 * a * b * gC) / d2
+            gc = (-b * b * gA + a * b * gB - a * a * gC) / d2
+            for col in range(3):
+                gTM[0, col] = 2.0 * ga * TM[0, col] + gb * TM[1, col]
+                gTM[1, col] = gb * TM[0, col] + 2.0 * gc * TM[1, col]
+            # TM = Tm M: gM = Tmᵀ gTM, gTm = gTM Mᵀ
+            for r in range(3):
+                for col in range(3):
+                    gM[r, col] = Tm[0, r] * gTM[0, col] + Tm[1, r] * gTM[1, col]
+            gj00 = gj02 = gj11 = gj12 = 0.0
+            for col in range(3):
+                gT0 = gTM[0, 0] * M[col, 0] + gTM[0, 1] * M[col, 1] + gTM[0, 2] * M[col, 2]
+                gT1 = gTM[1, 0] * M[col, 0] + gTM[1, 1] * M[col, 1] + gTM[1, 2] * M[col, 2]
+                gj00 += gT0 * W[0, col]
+                gj02 += gT0 * W[2, col]
+                gj11 += gT1 * W[1, col]
+                gj12 += gT1 * W[2, col]
+            # camera-frame point: mean2d, depth and J
+            gmu, gmv, gz = g2d[i, 0], g2d[i, 1], g2d[i, 9]
+            gtx = gmu * fx / tz
+            gty = gmv * fy / tz
+            gtz = gz - gmu * fx * tx / (tz * tz) - gmv * fy * ty / (tz * tz)
+            gtz += -gj00 * fx / (tz * tz) - gj11 * fy / (tz * tz)
+            gtz += gj02 * fx * ux / (tz * tz) + gj12 * fy * uy / (tz * tz)
+            gux = -gj02 * fx / tz
+            guy = -gj12 * fy / tz
+            if lo_x <= rx <= hi_x:
+                gtx += gux / tz
+                gtz -= gux * rx / tz
+            if lo_y <= ry <= hi_y:
+                gty += guy / tz
+                gtz -= guy * ry / tz
+            for col in range(3):
+                g_m[i, col] = W[0, col] * gtx + W[1, col] * gty + W[2, col] * gtz
+            # M = R diag(s)
+            for col in range(3):
+                g_s[i, col] = (
+                    gM[0, col] * R[0, col] + gM[1, col] * R[1, col] + gM[2, col] * R[2, col]
+                )
+            g00, g01, g02 = (
+                gM[0, 0] * scales[i, 0],
+                gM[0, 1] * scales[i, 1],
+                gM[0, 2] * scales[i, 2],
+            )
+            g10, g11, g12 = (
+                gM[1, 0] * scales[i, 0],
+                gM[1, 1] * scales[i, 1],
+                gM[1, 2] * scales[i, 2],
+            )
+            g20, g21, g22 = (
+                gM[2, 0] * scales[i, 0],
+                gM[2, 1] * scales[i, 1],
+                gM[2, 2] * scales[i, 2],
+            )
+            gw = 2.0 * (-qz * g01 + qy * g02 + qz * g10 - qx * g12 - qy * g20 + qx * g21)
+            gx = 2.0 * (qy * g01 + qz * g02 + qy * g10 - 2.0 * qx * g11 - qw * g12 + qz * g20)
+            gx += 2.0 * (qw * g21 - 2.0 * qx * g22)
+            gy = 2.0 * (-2.0 * qy * g00 + qx * g01 + qw * g02 + qx * g10 + qz * g12 - qw * g20)
+            gy += 2.0 * (qz * g21 - 2.0 * qy * g22)
+            gz_ = 2.0 * (-2.0 * qz * g00 - qw * g01 + qx * g02 + qw * g10 - 2.0 * qz * g11)
+            gz_ += 2.0 * (qy * g12 + qx * g20 + qy * g21)
+            # q/|q|
+            dot = qw * gw + qx * gx + qy * gy + qz * gz_
+            g_q[i, 0] = (gw - qw * dot) / qn
+            g_q[i, 1] = (gx - qx * dot) / qn
+            g_q[i, 2] = (gy - qy * dot) / qn
+            g_q[i, 3] = (gz_ - qz * dot) / qn
+    return g_m, g_s, g_q
