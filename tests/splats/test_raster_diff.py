@@ -1,0 +1,193 @@
+"""The Numba forward + hand-written backward (``rasterize_numba``) against the torch reference,
+finite differences, the analytic single Gaussian, and itself under 1 and 2 threads."""
+
+import numba
+import numpy as np
+import pytest
+import torch
+
+from solvers.splats.raster_torch import (
+    apply_object_transforms,
+    differentiable_rasterizer,
+    object_rotations,
+    rasterize_numba,
+    rasterize_torch,
+)
+
+f64 = torch.float64
+W, H = 34, 27
+K = np.array([36.0, 36.0, 16.6, 13.2])
+
+
+def T(x, grad=False, dtype=f64):
+    return torch.tensor(np.asarray(x), dtype=dtype, requires_grad=grad)
+
+
+def two_objects(n=24, seed=0):
+    """Object 0 in front of (and overlapping) object 1, plus a few background Gaussians (id -1),
+    degree-3 SH, and an image background: every parameter group has a gradient."""
+    rng = np.random.default_rng(seed)
+    m = rng.normal(0, 0.25, (n, 3))
+    ids = np.arange(n) % 3 - 1  # -1, 0, 1, ...
+    m[ids == 0] += (0.1, 0.05, 2.6)  # near
+    m[ids == 1] += (-0.1, 0.0, 3.4)  # far, behind object 0
+    m[ids == -1] += (0.0, 0.0, 4.5)
+    s = rng.uniform(0.06, 0.2, (n, 3))
+    q = rng.normal(size=(n, 4))
+    o = rng.uniform(0.3, 0.95, n)
+    c = rng.uniform(0.1, 0.9, (n, 3))
+    sh = rng.normal(0, 0.1, (n, 15, 3))
+    bg = rng.uniform(0, 1, (H, W, 3))
+    return m, s, q, o, c, sh, ids, bg
+
+
+def render_objects(raster, params, ids, tile=8):
+    """Image of the per-object transformed scene (the composition / SDS call path)."""
+    m, s, q, o, c, sh, S, P, qo, bg = params
+    m2, s2, q2 = apply_object_transforms(m, s, q, ids, S, P, qo)
+    Rs = object_rotations(ids, qo)
+    V = np.eye(4)
+    V[:3, 3] = (0.02, -0.03, 0.1)
+    return raster(m2, s2, q2, o, c, V, K, W, H, bg, tile=tile, sh=sh, sh_rotations=Rs)
+
+
+def object_params(seed=0, dtype=f64):
+    m, s, q, o, c, sh, ids, bg = two_objects(seed=seed)
+    S = [1.05, 0.92]
+    P = [[0.02, -0.01, 0.05], [-0.03, 0.02, 0.0]]
+    qo = [[0.98, 0.05, -0.1, 0.03], [1.0, 0.02, 0.12, -0.04]]
+    vals = (m, s, q, o, c, sh, S, P, qo, bg)
+    return [T(v, True, dtype) for v in vals], torch.tensor(ids)
+
+
+NAMES = ("means", "scales", "quats", "opacities", "colors", "sh", "S", "P", "q", "background")
+
+
+def loss_and_grads(raster, params, ids, weights):
+    for p in params:
+        p.grad = None
+    rgb, alpha, depth = render_objects(raster, params, ids)
+    loss = (rgb * weights[0]).sum() + (alpha * weights[1]).sum() + (depth * weights[2]).sum()
+    loss.backward()
+    return [rgb, alpha, depth], [p.grad.clone() for p in params]
+
+
+def random_weights(seed=1, dtype=f64):
+    rng = np.random.default_rng(seed)
+    return [T(rng.normal(size=sh), dtype=dtype) for sh in ((H, W, 3), (H, W), (H, W))]
+
+
+def test_gradients_match_the_torch_reference_for_every_group_with_occlusion():
+    params, ids = object_params()
+    w = random_weights()
+    out_t, g_t = loss_and_grads(rasterize_torch, params, ids, w)
+    out_n, g_n = loss_and_grads(rasterize_numba, params, ids, w)
+    for a, b in zip(out_t, out_n):
+        assert (a - b).abs().max() < 1e-12
+    alpha = out_n[1].detach().numpy()
+    assert alpha.max() > 0.9 and (alpha > 0.05).mean() > 0.3  # a real, overlapping scene
+    for name, a, b in zip(NAMES, g_t, g_n):
+        scale = a.abs().max()
+        assert scale > 0, name
+        rel = ((a - b).abs().max() / scale).item()
+        assert rel < 1e-6, f"{name}: relative difference {rel:.2e}"
+
+
+def test_occluded_object_gets_less_gradient_through_the_opaque_one():
+    """Object 0 becomes a wide screen in front of object 1: object 1's P gradient shrinks with the
+    screen's opacity (the back-to-front pass must carry the transmittance), and both
+    rasterizers agree at every opacity, including the clamped alpha = 0.99."""
+    params, ids = object_params()
+    w = random_weights()
+    near = (ids == 0).numpy()
+    m, s, q = (params[i].detach().clone() for i in range(3))
+    m[near] = T([0.0, 0.0, 2.0]) + 0.01 * m[near]
+    s[near] = T([1.0, 1.0, 0.01])
+    q[near] = T([1.0, 0.0, 0.0, 0.0])
+    gP = []
+    for op_near in (0.3, 0.995):
+        o = params[3].detach().clone()
+        o[near] = op_near
+        ps = list(params)
+        ps[:4] = (x.clone().requires_grad_(True) for x in (m, s, q, o))
+        _, g_t = loss_and_grads(rasterize_torch, ps, ids, w)
+        _, g_n = loss_and_grads(rasterize_numba, ps, ids, w)
+        for name, a, b in zip(NAMES, g_t, g_n):
+            assert (a - b).abs().max() <= 1e-6 * a.abs().max(), name
+        gP.append(g_n[7][1].norm().item())
+    assert gP[1] < 0.2 * gP[0]
+
+
+def test_gradcheck_against_finite_differences_every_group():
+    """torch.autograd.gradcheck (central differences, float64) through the Numba backward."""
+    params, ids = object_params(seed=3)
+    n = 9  # a subset keeps the finite-difference count small
+    params = [
+        p.detach()[:n].clone().requires_grad_(True) if i < 6 else p for i, p in enumerate(params)
+    ]
+    ids = ids[:n]
+
+    def f(*ps):
+        return render_objects(rasterize_numba, ps, ids)
+
+    assert torch.autograd.gradcheck(f, tuple(params), eps=1e-6, atol=1e-5, rtol=1e-4)
+
+
+def test_single_gaussian_is_the_analytic_2d_gaussian_and_its_opacity_gradient():
+    z, s, op, f, cx, cy = 3.0, 0.05, 0.8, 200.0, 40.3, 30.7
+    Wd, Hd = 81, 61
+    args = [T([[0.0, 0.0, z]], True), T([[s, s, s]], True), T([[1.0, 0, 0, 0]], True),
+            T([op], True), T([[1.0, 0.5, 0.25]], True)]  # fmt: skip
+    rgb, alpha, depth = rasterize_numba(*args, np.eye(4), [f, f, cx, cy], Wd, Hd)
+    sigma2 = (f * s / z) ** 2 + 0.3
+    v, u = np.mgrid[0:Hd, 0:Wd].astype(float)
+    g = np.exp(-0.5 * ((u - cx) ** 2 + (v - cy) ** 2) / sigma2)
+    r = np.ceil(3 * np.sqrt(sigma2))
+    inside = (np.abs(u - cx) <= r) & (np.abs(v - cy) <= r) & (op * g >= 1 / 255)
+    a = alpha.detach().numpy()
+    np.testing.assert_allclose(a[inside], op * g[inside], rtol=0, atol=1e-12)
+    assert np.all(a[~inside] == 0)
+    np.testing.assert_allclose(rgb.detach().numpy()[..., 1], 0.5 * a, atol=1e-12)
+    assert np.abs(depth.detach().numpy()[inside] - z).max() < 1e-12
+    alpha.sum().backward()
+    # d(sum alpha)/d op = sum of the Gaussian over the pixels it reaches; d/d colour = 0
+    assert abs(args[3].grad.item() - g[inside].sum()) < 1e-10
+    assert args[4].grad.abs().max() == 0
+    # by symmetry the mean's x gradient is the sum over pixels of op g (u - cx) / z / sigma2 * f
+    gx = (op * g * (u - cx) / sigma2 * f / z)[inside].sum()
+    assert abs(args[0].grad[0, 0].item() - gx) < 1e-9
+
+
+def test_gradients_are_bit_identical_with_one_and_two_threads():
+    params, ids = object_params(seed=5)
+    w = random_weights(seed=6)
+    n0 = numba.get_num_threads()
+    res = []
+    try:
+        for nt in (1, 2, 1):
+            numba.set_num_threads(min(nt, numba.config.NUMBA_NUM_THREADS))
+            out, g = loss_and_grads(rasterize_numba, params, ids, w)
+            res.append([x.detach().numpy() for x in out] + [x.numpy() for x in g])
+    finally:
+        numba.set_num_threads(n0)
+    for arrays in res[1:]:
+        for a, b in zip(res[0], arrays):
+            assert np.array_equal(a, b)
+
+
+def test_float32_inputs_give_float32_results_close_to_float64():
+    p64, ids = object_params(seed=2)
+    p32, _ = object_params(seed=2, dtype=torch.float32)
+    out64, g64 = loss_and_grads(rasterize_numba, p64, ids, random_weights())
+    out32, g32 = loss_and_grads(rasterize_numba, p32, ids, random_weights(dtype=torch.float32))
+    assert all(x.dtype == torch.float32 for x in out32 + g32)
+    assert (out32[0].double() - out64[0]).abs().max() < 1e-5
+    for a, b in zip(g64, g32):
+        assert (a - b.double()).abs().max() < 1e-3 * a.abs().max()
+
+
+def test_one_function_picks_the_rasterizer():
+    assert differentiable_rasterizer("numba") is rasterize_numba
+    assert differentiable_rasterizer("torch") is rasterize_torch
+    with pytest.raises(Exception, match="unknown rasterizer"):
+        differentiable_rasterizer("cuda")
