@@ -304,6 +304,7 @@ def raster_backward(
         npx = (ty1 - ty0 + 1) * tw
         T = np.empty(npx)
         lst = np.empty(npx, dtype=np.int64)
+        gl = np.empty((npx, 5))  # the pixel's dL/dC (3), dL/dD, and dL/dT_N * T_N
         aC = np.zeros((npx, 3))
         aD = np.zeros(npx)
         for py in range(ty0, ty1 + 1):
@@ -311,6 +312,8 @@ def raster_backward(
                 p = (py - ty0) * tw + (px - tx0)
                 T[p] = Tn[py, px]
                 lst[p] = last[py, px]
+                gl[p, 0], gl[p, 1], gl[p, 2] = gC[py, px, 0], gC[py, px, 1], gC[py, px, 2]
+                gl[p, 3], gl[p, 4] = gD[py, px], gT[py, px] * Tn[py, px]
         s = offsets[t]
         for k in range(s + n_used[t] - 1, s - 1, -1):
             j = k - s
@@ -343,19 +346,13 @@ def raster_backward(
                     al = min(ALPHA_MAX, raw)
                     if al < ALPHA_MIN:
                         continue
-                    one_m = 1.0 - al
-                    Tk = T[p] / one_m
+                    inv = 1.0 / (1.0 - al)
+                    Tk = T[p] * inv
                     w = al * Tk
-                    py_, px_ = py, px
-                    g0, g1, g2 = gC[py_, px_, 0], gC[py_, px_, 1], gC[py_, px_, 2]
-                    gd = gD[py_, px_]
-                    d_al = (
-                        g0 * (cr * Tk - aC[p, 0] / one_m)
-                        + g1 * (cg * Tk - aC[p, 1] / one_m)
-                        + g2 * (cb * Tk - aC[p, 2] / one_m)
-                        + gd * (z * Tk - aD[p] / one_m)
-                        - gT[py_, px_] * Tn[py_, px_] / one_m
-                    )
+                    g0, g1, g2, gd = gl[p, 0], gl[p, 1], gl[p, 2], gl[p, 3]
+                    d_al = (g0 * cr + g1 * cg + g2 * cb + gd * z) * Tk - (
+                        g0 * aC[p, 0] + g1 * aC[p, 1] + g2 * aC[p, 2] + gd * aD[p] + gl[p, 4]
+                    ) * inv
                     s_r += w * g0
                     s_g += w * g1
                     s_b += w * g2
