@@ -187,3 +187,20 @@ def depth_order(depth: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Indices of the visible Gaussians (radius > 0), nearest first; ties keep index order."""
     vis = np.flatnonzero(radius > 0)
     return vis[np.argsort(depth[vis], kind="stable")]
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def tile_pairs(mean2d, radius, width: int, height: int, tile: int) -> int:
+    """The per-frame cost model's size: sum over visible Gaussians of the tiles each footprint
+    covers (= the (tile, Gaussian) pairs ``bin_gaussians`` makes), without building the lists.
+
+    Binning and sorting cost is linear in it; compositing in the pairs reached before the tiles
+    terminate (``composite_tiles``' n_used), which it bounds."""
+    total = 0
+    for g in prange(mean2d.shape[0]):
+        if radius[g] == 0:
+            continue
+        x0, x1, y0, y1 = footprint_bounds(mean2d[g, 0], mean2d[g, 1], radius[g], width, height)
+        if x0 <= x1 and y0 <= y1:
+            total += (x1 // tile - x0 // tile + 1) * (y1 // tile - y0 // tile + 1)
+    return total

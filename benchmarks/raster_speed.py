@@ -1,0 +1,167 @@
+"""Differentiable rasterizer and forward speed, side by side in one run (issue 19).
+
+    /work/main/.venv/bin/python benchmarks/raster_speed.py          # the issue's table
+    /work/main/.venv/bin/python benchmarks/raster_speed.py --quick  # small sizes, a smoke run
+
+Rows:
+1. forward+backward at 128^2 with 20k Gaussians, float32: the torch tiled rasterizer
+   (``rasterize_torch``) against the Numba kernels with hand-written gradients
+   (``rasterize_numba``); target >= 20x.
+2. forward+backward at 256^2 with 100k Gaussians (``rasterize_numba``); target < 1 s.
+3. forward (``raster_numba.rasterize``, the video path) at 512^2 with 100k and 1M Gaussians;
+   targets < 0.4 s and < 2 s. Per stage: projection, depth sort, binning, compositing.
+
+For every forward it prints the per-frame cost model (visible Gaussians, tile pairs = sum of
+covered tiles, pairs reached before termination) and the bytes the stages must move per pixel
+at least, against the machine's measured bandwidth (32.6 GB/s, 2-thread Numba copy,
+../shared/anchors/RESULTS.md), so the distance to the memory limit is known. Same scene as
+``splats_speed.py``. Every number comes from one process: on the shared machine compare ratios.
+Writes benchmarks/results/raster_speed.json.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # see splats_speed.py
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch  # noqa: E402
+
+from benchmarks.splats_speed import camera, scene  # noqa: E402
+from solvers.splats.projection import (  # noqa: E402
+    bin_gaussians,
+    depth_order,
+    project_gaussians,
+    tile_pairs,
+)
+from solvers.splats.raster_numba import background_image, composite_tiles  # noqa: E402
+from solvers.splats.raster_torch import rasterize_numba, rasterize_torch  # noqa: E402
+
+BANDWIDTH = 32.6e9  # B/s, numba prange copy with 2 threads (RESULTS.md)
+# bytes each stage must read + write at least (float64 / int64 arrays)
+B_PROJECT = 8 * (3 + 3 + 4) + 8 * (2 + 3 + 1 + 1)  # in: means, scales, quats; out: 2D data
+B_SORT = 8 * 2 * 2  # depth + index, read and written (one pass at least)
+B_BIN = 8 * 2 * 2  # pair tile + id, written and read by the counting sort
+B_PAIR = 8 * (2 + 3 + 1 + 3 + 1 + 1 + 1)  # a composited pair reads its Gaussian once per tile
+B_PIXEL = 8 * (3 + 3 + 1 + 1)  # background read, rgb + alpha + depth written
+
+
+def timed(fn, repeats: int):
+    ts, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def fwd_bwd(raster, sc, res, dtype=torch.float32):
+    V, K = camera(res)
+    ts = [torch.tensor(a, dtype=dtype, requires_grad=True) for a in sc]
+    rgb, alpha, _ = raster(*ts, V, K, res, res)
+    (rgb.sum() + alpha.sum()).backward()
+    return ts[0].grad
+
+
+def forward_stages(n: int, res: int, repeats: int) -> dict:
+    """The video forward, stage by stage (the same calls as ``raster_numba.rasterize``)."""
+    m, s, q, o, c = scene(n)
+    V, K = camera(res)
+    bg = background_image((0.0, 0.0, 0.0), res, res)
+    stage = {"project": [], "sort": [], "bin": [], "composite": []}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        mean2d, conic, depth, radius = project_gaussians(m, s, q, V, K, res, res, 0.01, 1e4)
+        t1 = time.perf_counter()
+        order = depth_order(depth, radius)
+        t2 = time.perf_counter()
+        offsets, ids = bin_gaussians(mean2d, radius, order, res, res, 16)
+        t3 = time.perf_counter()
+        out = composite_tiles(mean2d, conic, depth, radius, o, c, offsets, ids, bg, res, res, 16)
+        t4 = time.perf_counter()
+        for k, dt in zip(stage, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            stage[k].append(dt)
+    row = {k: statistics.median(v) for k, v in stage.items()}
+    row["total"] = sum(row.values())
+    n_vis, pairs, used = int(order.shape[0]), int(ids.shape[0]), int(out[3].sum())
+    assert tile_pairs(mean2d, radius, res, res, 16) == pairs  # the cost model's count
+    px = res * res
+    bytes_ = n * B_PROJECT + n_vis * B_SORT + pairs * B_BIN + used * B_PAIR + px * B_PIXEL
+    row.update(N=n, res=res, visible=n_vis, pairs=pairs, pairs_used=used,
+               bytes_per_pixel=bytes_ / px, bandwidth_bound_s=bytes_ / BANDWIDTH)  # fmt: skip
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--quick", action="store_true", help="small sizes (smoke test)")
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    load0 = os.getloadavg()
+    q = args.quick
+    n1, r1 = (2_000, 64) if q else (20_000, 128)
+    n2, r2 = (10_000, 128) if q else (100_000, 256)
+    fwd_cases = [(10_000, 256), (100_000, 256)] if q else [(100_000, 512), (1_000_000, 512)]
+
+    # JIT / cache load outside the timings
+    warm = scene(300, seed=2)
+    fwd_bwd(rasterize_numba, warm, 32)
+    fwd_bwd(rasterize_torch, warm, 32)
+    forward_stages(1000, 64, 1)
+
+    sc1 = scene(n1, seed=1)
+    t_torch, g_t = timed(lambda: fwd_bwd(rasterize_torch, sc1, r1), 1)
+    t_numba, g_n = timed(lambda: fwd_bwd(rasterize_numba, sc1, r1), args.repeats)
+    rel = float((g_t - g_n).abs().max() / g_t.abs().max())
+    sc2 = scene(n2, seed=1)
+    t_big, _ = timed(lambda: fwd_bwd(rasterize_numba, sc2, r2), args.repeats)
+    fwd = [forward_stages(n, r, args.repeats if n < 1_000_000 else 2) for n, r in fwd_cases]
+    load1 = os.getloadavg()
+
+    print("\n### Differentiable rasterizer, forward + backward, float32 (one process)\n")
+    print("| case | torch tiled s | Numba fwd+bwd s | speed-up | target |")
+    print("|---|---|---|---|---|")
+    print(f"| {n1:,} Gaussians, {r1}^2 | {t_torch:.2f} | {t_numba:.3f} | "
+          f"{t_torch / t_numba:.0f}x | >= 20x |")  # fmt: skip
+    print(f"| {n2:,} Gaussians, {r2}^2 | - | {t_big:.3f} | - | < 1 s |")
+    print(f"\nmean gradient, Numba vs torch (float32): max relative difference {rel:.1e}")
+    print("\n### Forward (video path, float64), per stage, s (median)\n")
+    print("| N | image | project | sort | bin | composite | total | target | visible | "
+          "tile pairs | pairs reached | bytes/pixel | at 32.6 GB/s |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in fwd:
+        tgt = "< 0.4 s" if r["N"] < 1_000_000 else "< 2 s"
+        print(f"| {r['N']:,} | {r['res']}^2 | {r['project']:.3f} | {r['sort']:.3f} | "
+              f"{r['bin']:.3f} | {r['composite']:.3f} | **{r['total']:.3f}** | {tgt} | "
+              f"{r['visible']:,} | {r['pairs']:,} | {r['pairs_used']:,} | "
+              f"{r['bytes_per_pixel']:.0f} | {r['bandwidth_bound_s'] * 1e3:.1f} ms |")  # fmt: skip
+    # the cost model: time per pair reached (compositing) and per tile pair (sort + binning)
+    for r in fwd:
+        r["ns_per_pair_reached"] = r["composite"] / r["pairs_used"] * 1e9
+        r["ns_per_tile_pair"] = (r["sort"] + r["bin"]) / r["pairs"] * 1e9
+        print(f"cost model {r['N']:,}@{r['res']}^2: composite {r['ns_per_pair_reached']:.0f} ns "
+              f"per pair reached, sort+bin {r['ns_per_tile_pair']:.0f} ns per tile pair, "
+              f"projection {r['project'] / r['N'] * 1e9:.0f} ns per Gaussian")  # fmt: skip
+    print(f"\nload average before {load0}, after {load1} (2 cores)")
+    out = Path(__file__).resolve().parent / "results"
+    out.mkdir(exist_ok=True)
+    res = {"grad": {"N": n1, "res": r1, "torch_s": t_torch, "numba_s": t_numba,
+                    "speedup": t_torch / t_numba, "big_N": n2, "big_res": r2, "big_s": t_big,
+                    "grad_rel_diff": rel},
+           "forward": fwd, "load_before": load0, "load_after": load1}  # fmt: skip
+    (out / "raster_speed.json").write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
