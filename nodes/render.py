@@ -65,6 +65,22 @@ class FrameBuilder:
             self.color_of = lift["object_color"].values
             self.lift_index = sim["particle_lift_index"].values
             self.q0 = sim["initial_orientation"].values
+        self._bg_M: np.ndarray | None = None
+
+    def scaled_rotations(self, ds: xr.Dataset) -> np.ndarray:
+        """M = R diag(s) of a frame made by ``frame`` (the view-independent half of the
+        projection, shared by every view of the frame): the static background's rows, the first
+        of every frame, are computed once for the whole video; only moving objects' per frame."""
+        from solvers.splats.projection import scaled_rotations
+
+        if self._bg_M is None:
+            self._bg_M = scaled_rotations(*(np.ascontiguousarray(self.bg[k].values, np.float64)
+                                            for k in ("scale", "rotation")))  # fmt: skip
+        nb = self._bg_M.shape[0]
+        moving = (
+            np.ascontiguousarray(ds[k].values[nb:], np.float64) for k in ("scale", "rotation")
+        )
+        return np.concatenate([self._bg_M, scaled_rotations(*moving)])
 
     def body(self, t: int, j: int) -> xr.Dataset:
         """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
@@ -167,16 +183,21 @@ def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
     return cam, views
 
 
-def _render_view(builder, cams, frames, bgcolor):
+def _render_view(builder, cams, frames, bgcolor, cache: dict | None = None):
+    """Render ``cams[i]`` at frame ``frames[i]``. The frame's Gaussians and their M are built
+    once and reused by consecutive views of the same frame (``cache``, shared between the
+    reference and orbit passes, holds the last frame)."""
     from cp4d_graph.splats import render
 
     rgb, alpha, depth = [], [], []
-    cache: dict[int, xr.Dataset] = {}
+    cache = {} if cache is None else cache
     for cam, f in zip(cams, frames):
         if f not in cache:
             cache.clear()
-            cache[f] = builder.frame(f)
-        r = render(cache[f], cam, background=bgcolor, allow_empty=True, validate=False)
+            ds = builder.frame(f)
+            cache[f] = (ds, builder.scaled_rotations(ds))
+        ds, M = cache[f]
+        r = render(ds, cam, background=bgcolor, allow_empty=True, validate=False, M=M)
         rgb.append(np.clip(np.round(r.rgb * 255.0), 0, 255).astype(np.uint8))
         alpha.append(r.alpha.astype(np.float32))
         depth.append(r.depth.astype(np.float32))
@@ -211,7 +232,8 @@ def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, rend
     data = {}
     files = []
     fps = float(time["fps"]) / stride
-    rgb, a, d = _render_view(builder, [cam] * len(ref_frames), ref_frames, bgcolor)
+    cache: dict = {}
+    rgb, a, d = _render_view(builder, [cam] * len(ref_frames), ref_frames, bgcolor, cache)
     data.update(_arrays("reference", rgb, a, d, np.asarray(ref_frames)))
     ext = outputs["video"]
     write_video(rgb, ctx.file(f"reference.{ext}"), fps=fps)
@@ -223,7 +245,7 @@ def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, rend
             ofr = [int(round(i * (T - 1) / max(n - 1, 1))) for i in range(n)]
         else:
             ofr = [0 if mode == "start" else T - 1] * n
-        rgb, a, d = _render_view(builder, orbit_cams, ofr, bgcolor)
+        rgb, a, d = _render_view(builder, orbit_cams, ofr, bgcolor, cache)
         data.update(_arrays("orbit", rgb, a, d, np.asarray(ofr)))
         write_video(rgb, ctx.file(f"orbit.{ext}"), fps=min(float(time["fps"]), 30.0))
         files.append(f"orbit.{ext}")

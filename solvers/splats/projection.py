@@ -52,6 +52,31 @@ def clamp_limits(intr: np.ndarray, width: int, height: int) -> tuple:
 
 
 @njit(cache=True, nogil=True, parallel=True)
+def scaled_rotations(scales: np.ndarray, quats: np.ndarray) -> np.ndarray:
+    """M = R(q) diag(s), (N, 3, 3): the view-independent half of the EWA projection (Σ = M Mᵀ).
+
+    Computed once per time step and shared by every view (and, for static Gaussians, by every
+    time step); ``project_scaled`` then gives bit-identically what ``project_gaussians`` gives."""
+    n = scales.shape[0]
+    M = np.empty((n, 3, 3))
+    for i in prange(n):
+        # quat_to_rotmat's arithmetic, in scalars (an array per Gaussian costs more than the math)
+        w, x, y, z = quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3]
+        nq = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / nq, x / nq, y / nq, z / nq
+        s0, s1, s2 = scales[i, 0], scales[i, 1], scales[i, 2]
+        M[i, 0, 0] = (1.0 - 2.0 * (y * y + z * z)) * s0
+        M[i, 0, 1] = (2.0 * (x * y - w * z)) * s1
+        M[i, 0, 2] = (2.0 * (x * z + w * y)) * s2
+        M[i, 1, 0] = (2.0 * (x * y + w * z)) * s0
+        M[i, 1, 1] = (1.0 - 2.0 * (x * x + z * z)) * s1
+        M[i, 1, 2] = (2.0 * (y * z - w * x)) * s2
+        M[i, 2, 0] = (2.0 * (x * z - w * y)) * s0
+        M[i, 2, 1] = (2.0 * (y * z + w * x)) * s1
+        M[i, 2, 2] = (1.0 - 2.0 * (x * x + y * y)) * s2
+    return M
+
+
 def project_gaussians(
     means: np.ndarray,
     scales: np.ndarray,
@@ -65,6 +90,22 @@ def project_gaussians(
 ):
     """Project N Gaussians. Returns (mean2d (N,2), conic (N,3) = (a,b,c) of Σ'⁻¹, depth (N,),
     radius (N,) int64, 0 for culled ones)."""
+    M = scaled_rotations(scales, quats)
+    return project_scaled(means, M, viewmat, intr, width, height, near, far)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def project_scaled(
+    means: np.ndarray,
+    M: np.ndarray,
+    viewmat: np.ndarray,
+    intr: np.ndarray,
+    width: int,
+    height: int,
+    near: float,
+    far: float,
+):
+    """``project_gaussians`` from M = ``scaled_rotations(scales, quats)`` (same outputs)."""
     n = means.shape[0]
     mean2d = np.zeros((n, 2))
     conic = np.zeros((n, 3))
@@ -81,30 +122,33 @@ def project_gaussians(
         depth[i] = tz
         if tz <= near or tz > far:
             continue
-        R = quat_to_rotmat(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3])
-        M = np.empty((3, 3))
-        for r in range(3):
-            for c in range(3):
-                M[r, c] = R[r, c] * scales[i, c]
-        # T = J W, with J clamped as in 3DGS
+        # T = J W, with J clamped as in 3DGS (scalars: no allocation per Gaussian)
         ux = min(max(tx / tz, lo_x), hi_x)
         uy = min(max(ty / tz, lo_y), hi_y)
         j00 = fx / tz
         j02 = -fx * ux / tz
         j11 = fy / tz
         j12 = -fy * uy / tz
-        T = np.empty((2, 3))
-        for c in range(3):
-            T[0, c] = j00 * W[0, c] + j02 * W[2, c]
-            T[1, c] = j11 * W[1, c] + j12 * W[2, c]
+        t00 = j00 * W[0, 0] + j02 * W[2, 0]
+        t01 = j00 * W[0, 1] + j02 * W[2, 1]
+        t02 = j00 * W[0, 2] + j02 * W[2, 2]
+        t10 = j11 * W[1, 0] + j12 * W[2, 0]
+        t11 = j11 * W[1, 1] + j12 * W[2, 1]
+        t12 = j11 * W[1, 2] + j12 * W[2, 2]
         # TM = T M ; Σ' = TM TMᵀ
-        TM = np.zeros((2, 3))
-        for r in range(2):
-            for c in range(3):
-                TM[r, c] = T[r, 0] * M[0, c] + T[r, 1] * M[1, c] + T[r, 2] * M[2, c]
-        a = TM[0, 0] ** 2 + TM[0, 1] ** 2 + TM[0, 2] ** 2 + LOWPASS
-        b = TM[0, 0] * TM[1, 0] + TM[0, 1] * TM[1, 1] + TM[0, 2] * TM[1, 2]
-        c2 = TM[1, 0] ** 2 + TM[1, 1] ** 2 + TM[1, 2] ** 2 + LOWPASS
+        a = LOWPASS
+        b = 0.0
+        c2 = LOWPASS
+        s0 = s1 = s2 = 0.0
+        for c in range(3):
+            m0 = t00 * M[i, 0, c] + t01 * M[i, 1, c] + t02 * M[i, 2, c]
+            m1 = t10 * M[i, 0, c] + t11 * M[i, 1, c] + t12 * M[i, 2, c]
+            s0 += m0 * m0
+            s1 += m0 * m1
+            s2 += m1 * m1
+        a = s0 + a
+        b = s1
+        c2 = s2 + c2
         det = a * c2 - b * b
         if det <= 0.0:
             continue

@@ -18,7 +18,8 @@ from solvers.splats.projection import (
     bin_gaussians,
     depth_order,
     footprint_bounds,
-    project_gaussians,
+    project_scaled,
+    scaled_rotations,
 )
 
 ALPHA_MIN = 1.0 / 255.0
@@ -145,10 +146,13 @@ def rasterize(
     near: float = 0.01,
     far: float = 1e4,
     tile: int = TILE,
+    M: np.ndarray | None = None,
 ):
     """Render N Gaussians. Returns (rgb (H,W,3), alpha (H,W), depth (H,W), n_visible), float64.
 
-    ``background`` is an RGB triple or an (H, W, 3) image. Inputs are assumed validated (finite,
+    ``background`` is an RGB triple or an (H, W, 3) image. ``M`` (N, 3, 3), if given, is
+    ``scaled_rotations(scales, quats)`` computed once for several views or frames (the result is
+    bit-identical to computing it here). Inputs are assumed validated (finite,
     positive scales, non-zero quaternions): the graph layer checks them with names and indices.
     """
     f = np.float64
@@ -162,9 +166,14 @@ def rasterize(
     width, height, tile = int(width), int(height), int(tile)
     check_inputs(means, scales, quats, opacities, colors)
     bg = background_image(background, width, height)
-    mean2d, conic, depth, radius = project_gaussians(
-        means, scales, quats, viewmat, intr, width, height, float(near), float(far)
-    )
+    if M is None:
+        M = scaled_rotations(scales, quats)
+    elif M.shape != (means.shape[0], 3, 3):
+        raise ConfigError(f"rasterize: M has shape {M.shape}, expected ({means.shape[0]}, 3, 3)")
+    mean2d, conic, depth, radius = project_scaled(
+        means, np.ascontiguousarray(M, dtype=f), viewmat, intr, width, height, float(near),
+        float(far),
+    )  # fmt: skip
     order = depth_order(depth, radius)
     offsets, ids = bin_gaussians(mean2d, radius, order, width, height, tile)
     rgb, alpha, dep, _ = composite_tiles(
