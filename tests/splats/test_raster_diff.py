@@ -191,3 +191,25 @@ def test_one_function_picks_the_rasterizer():
     assert differentiable_rasterizer("torch") is rasterize_torch
     with pytest.raises(Exception, match="unknown rasterizer"):
         differentiable_rasterizer("cuda")
+
+
+def test_early_termination_matches_the_reference_forward_and_backward():
+    """Four stacked Gaussians of opacity 0.95: at the centre T falls below 1e-4 at the fourth,
+    which is skipped with everything behind it, in the forward and in the backward."""
+    zs = [1.0, 2.0, 3.0, 4.0]
+    vals = ([[0, 0, z] for z in zs], [[0.5 * z, 0.5 * z, 0.01] for z in zs],
+            [[1.0, 0, 0, 0]] * 4, [0.95] * 4, np.eye(4)[:, :3])  # fmt: skip
+    Kc = [100.0, 100.0, 8.0, 8.0]
+    grads, outs = [], []
+    for raster in (rasterize_torch, rasterize_numba):
+        args = [T(v, True) for v in vals]
+        rgb, alpha, depth = raster(*args, np.eye(4), Kc, 17, 17, tile=8)
+        (rgb.sum() + 2 * alpha.sum() + 0.1 * depth.sum()).backward()
+        outs.append(rgb.detach())
+        grads.append([a.grad for a in args])
+    a = 0.95
+    np.testing.assert_allclose(outs[1][8, 8], [a, (1 - a) * a, (1 - a) ** 2 * a], atol=1e-12)
+    assert (outs[0] - outs[1]).abs().max() < 1e-12
+    for g_t, g_n in zip(*grads):
+        assert (g_t - g_n).abs().max() <= 1e-9 * g_t.abs().max()
+    assert grads[1][4][3].abs().max() < grads[1][4][0].abs().max()  # the last one barely shows

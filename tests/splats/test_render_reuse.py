@@ -73,3 +73,15 @@ def test_render_view_reuses_M_and_matches_plain_renders(scene):
         assert np.array_equal(alpha[i], r.alpha.astype(np.float32))
         assert np.array_equal(depth[i], r.depth.astype(np.float32))
     assert alpha.max() > 0.5 and not np.array_equal(rgb[0], rgb[3])  # the body moves
+
+
+def test_cost_model_counts_the_tile_pairs_binning_makes(scene):
+    from solvers.splats.projection import bin_gaussians, depth_order, tile_pairs
+
+    m, s, q, _, _ = scene(500, seed=10, spread=1.2)
+    V, K = np.eye(4), np.array([30.0, 30.0, 20.0, 16.0])
+    mean2d, _, depth, radius = project_gaussians(m, s, q, V, K, 40, 33, 0.01, 1e4)
+    for tile in (4, 8, 16):
+        offsets, ids = bin_gaussians(mean2d, radius, depth_order(depth, radius), 40, 33, tile)
+        assert tile_pairs(mean2d, radius, 40, 33, tile) == ids.shape[0] == offsets[-1]
+    assert ids.shape[0] > np.count_nonzero(radius)  # footprints span several tiles
