@@ -121,7 +121,7 @@ def main() -> None:
     forward_stages(1000, 64, 1)
 
     sc1 = scene(n1, seed=1)
-    t_torch, g_t = timed(lambda: fwd_bwd(rasterize_torch, sc1, r1), 1)
+    t_torch, g_t = timed(lambda: fwd_bwd(rasterize_torch, sc1, r1), args.repeats)
     t_numba, g_n = timed(lambda: fwd_bwd(rasterize_numba, sc1, r1), args.repeats)
     rel = float((g_t - g_n).abs().max() / g_t.abs().max())
     sc2 = scene(n2, seed=1)
