@@ -93,12 +93,18 @@ def texture_color(name: str, x: np.ndarray, z: np.ndarray, base: Sequence[float]
         shade = np.where(k == 0, 1.0, 0.6)[:, None]
         return base * shade
     if name == "wood":
-        plank = np.floor(x / 0.18)
+        # Planks 0.16 m wide along z, each cut into 1.2 m boards with staggered end joints.
+        w, length = 0.16, 1.2
+        plank = np.floor(x / w)
+        shift = length * _hash01(plank, np.zeros_like(plank), 6)
+        board = np.floor((z + shift) / length)
         grain = np.sin((z + 0.4 * value_noise(x, z, 1.5, 3) + 0.7 * plank) * 40.0)
-        tone = 0.75 + 0.1 * grain + 0.15 * _hash01(plank, np.zeros_like(plank), 4)
-        gap = (np.abs(x / 0.18 - np.round(x / 0.18)) < 0.04)[:, None]
+        tone = 0.72 + 0.08 * grain + 0.2 * _hash01(plank, board, 4)
+        fx = x / w - plank
+        fz = (z + shift) / length - board
+        gap = ((fx < 0.05) | (fz < 0.012))[:, None]
         wood = np.array([0.62, 0.42, 0.24]) * tone[:, None]
-        return np.where(gap, wood * 0.45, wood)
+        return np.where(gap, wood * 0.35, wood)
     if name == "grass":
         g = 0.55 + 0.3 * n1 + 0.15 * n2
         return np.array([0.22, 0.5, 0.16]) * g[:, None]
@@ -119,7 +125,39 @@ def texture_color(name: str, x: np.ndarray, z: np.ndarray, base: Sequence[float]
     raise ValueError(f"unknown ground texture {name!r}; one of {', '.join(TEXTURES)}")
 
 
-def _ground_tile(height, center_xz, size, n, texture, color, hole: float = 0.0):
+LOOK = ("normal", "ao", "shaded", "fog")  # appearance inputs of G_b carried beside the splats
+
+
+def with_look(ds: xr.Dataset, normal=None, ao=None, shaded=None, fog=None) -> xr.Dataset:
+    """``ds`` with the appearance inputs render's lighting reads: world ``normal`` (zero:
+    unlit), ambient occlusion ``ao``, ``shaded`` (False: keeps its colour, e.g. the sky or
+    a captured PLY) and ``fog`` (0..1, the blend towards the horizon colour that hides the
+    ground's far edge)."""
+    n = ds.sizes["gaussian"]
+    return ds.assign(
+        normal=(
+            ("gaussian", "xyz"),
+            np.zeros((n, 3)) if normal is None else np.asarray(normal, float),
+        ),
+        ao=(("gaussian",), np.ones(n) if ao is None else np.asarray(ao, float)),
+        shaded=(("gaussian",), np.zeros(n, bool) if shaded is None else np.asarray(shaded, bool)),
+        fog=(("gaussian",), np.zeros(n) if fog is None else np.asarray(fog, float)),
+    )
+
+
+def filtered_texture(name: str, x, z, h: float, base, taps: int = 4) -> np.ndarray:
+    """The texture averaged over each Gaussian's h x h cell (``taps``^2 samples): a ground
+    Gaussian shows its cell's mean colour, so plank seams and grout lines narrower than a
+    Gaussian come out as consistent thin darker lines instead of aliasing in and out."""
+    off = ((np.arange(taps) + 0.5) / taps - 0.5) * h
+    acc = np.zeros((x.size, 3))
+    for dx in off:
+        for dz in off:
+            acc += texture_color(name, x + dx, z + dz, base)
+    return acc / taps**2
+
+
+def _ground_tile(height, center_xz, size, n, texture, color, hole: float = 0.0, fog_radius=None):
     h = size / n
     t = (np.arange(n) + 0.5) * h - 0.5 * size
     gx, gz = np.meshgrid(t, t, indexing="ij")
@@ -130,7 +168,14 @@ def _ground_tile(height, center_xz, size, n, texture, color, hole: float = 0.0):
     pos = np.stack([x, np.full(m, height - thick), z], axis=1)
     scale = np.tile([0.6 * h, thick, 0.6 * h], (m, 1))
     rot = np.tile([1.0, 0.0, 0.0, 0.0], (m, 1))
-    return splat_dataset(pos, scale, rot, np.full(m, 0.99), texture_color(texture, x, z, color))
+    ds = splat_dataset(pos, scale, rot, np.full(m, 0.99), filtered_texture(texture, x, z, h, color))
+    fog = None
+    if fog_radius is not None:
+        # Fades to the horizon colour from 40 % of the half side to the edge: no edge shows.
+        r = np.hypot(gx[keep], gz[keep]) / (0.5 * size)
+        u = np.clip((r - 0.4) / 0.55, 0.0, 1.0)
+        fog = u * u * (3 - 2 * u)
+    return with_look(ds, np.tile([0.0, 1.0, 0.0], (m, 1)), shaded=np.ones(m, bool), fog=fog)
 
 
 def ground_splats(
@@ -140,25 +185,32 @@ def ground_splats(
     n_per_axis: int,
     texture: str,
     color: Sequence[float],
-    detail: float | None = None,
+    detail: float | Sequence[float] | None = None,
 ) -> xr.Dataset:
     """A square of flat Gaussians (side ``size``, ``n_per_axis``^2 of them) at y = height.
 
     Each Gaussian is a disc of std 0.6 spacing in-plane (neighbours overlap, so the plane
     is closed) and 1/300 of that thick, lying a half-thickness below the surface so that the
-    rendered ground coincides with the collider plane.  With ``detail`` (a side length
-    smaller than ``size``), a second ``n_per_axis``^2 tile of that side covers the centre,
-    where the objects and the cameras are, and the coarse tile leaves a hole for it.
+    rendered ground coincides with the collider plane; its colour is the texture averaged
+    over its cell (``filtered_texture``).  ``detail`` (side lengths smaller than ``size``,
+    largest first) nests finer ``n_per_axis``^2 tiles in the centre, where the objects, their
+    shadows and the cameras are; each outer tile leaves a hole of a whole, even number of
+    its cells for the next.  The outermost tile fades to the horizon colour (``fog``).
     """
-    if detail is None or detail >= size:
-        return _ground_tile(height, center_xz, size, n_per_axis, texture, color)
-    h = size / n_per_axis
-    hole = 2.0 * np.floor(detail / (2.0 * h)) * h  # an even number of coarse cells: edges align
-    if hole <= 0:
-        return _ground_tile(height, center_xz, size, n_per_axis, texture, color)
-    fine = _ground_tile(height, center_xz, hole, n_per_axis, texture, color)
-    coarse = _ground_tile(height, center_xz, size, n_per_axis, texture, color, hole=hole)
-    return concat([fine, coarse])
+    sides = [size] + sorted([d for d in np.atleast_1d(detail if detail is not None else [])
+                             if d < size], reverse=True)  # fmt: skip
+    parts = []
+    for k, side in enumerate(sides):
+        h = side / n_per_axis
+        nxt = sides[k + 1] if k + 1 < len(sides) else 0.0
+        hole = 2.0 * np.floor(nxt / (2.0 * h)) * h  # even number of cells: the edges align
+        if hole > 0 and k + 1 < len(sides):
+            sides[k + 1] = hole
+        parts.append(_ground_tile(height, center_xz, side, n_per_axis, texture, color, hole=hole,
+                                  fog_radius=side if k == 0 else None))  # fmt: skip
+        if hole <= 0:
+            break
+    return concat(parts)
 
 
 def sky_splats(
@@ -187,7 +239,7 @@ def sky_splats(
     scale = np.tile([0.8 * spacing, 0.02 * spacing, 0.8 * spacing], (m, 1))
     s = np.clip(d[:, 1], 0.0, 1.0) ** 0.6
     col = (1 - s)[:, None] * np.asarray(horizon) + s[:, None] * np.asarray(zenith)
-    return splat_dataset(pos, scale, rot, np.full(m, 0.99), col)
+    return with_look(splat_dataset(pos, scale, rot, np.full(m, 0.99), col))
 
 
 def _quat_from_y(d: np.ndarray) -> np.ndarray:
@@ -212,4 +264,8 @@ def concat(parts: Sequence[xr.Dataset]) -> xr.Dataset:
     sh = pad_sh(
         [p["sh"].values if "sh" in p else None for p in parts], [p.sizes["gaussian"] for p in parts]
     )
-    return splat_dataset(*[np.concatenate([p[k].values for p in parts]) for k in keys], sh=sh)
+    out = splat_dataset(*[np.concatenate([p[k].values for p in parts]) for k in keys], sh=sh)
+    if any("normal" in p for p in parts):  # the appearance inputs, defaults where absent
+        parts = [p if "normal" in p else with_look(p) for p in parts]
+        out = with_look(out, *[np.concatenate([p[k].values for p in parts]) for k in LOOK])
+    return out

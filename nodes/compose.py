@@ -24,7 +24,8 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried; rigid bounds about the body COM
+VERSION = "3"  # 2: SH carried; rigid bounds about the body COM. 3: G_b carries normal, ao,
+# shaded, fog; a third, finer ground tile under the objects; filtered textures; fading edge
 
 
 def object_bounds(
@@ -87,13 +88,20 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
     if background is not None and background.get("splats"):
         from cp4d_graph.splats import read_splats
 
-        parts.append(_plain(read_splats(background["splats"]["path"])))
+        parts.append(
+            B.with_look(_plain(read_splats(background["splats"]["path"])))
+        )  # captured light
         kind = "user PLY"
     elif look is not None and look["texture"] != "none":
         size = look["size"] or max(12.0, 8.0 * 2 * radius)
+        # The finest tile covers the objects' footprint and where their shadows fall.
+        reach = float(np.max(shi[[0, 2]] - slo[[0, 2]])) + 1.5 * max(
+            float(shi[1]) - look["height"], 0.0
+        )
+        detail = [max(2.0, 8.0 * radius), float(np.clip(reach, 0.5, max(2.0, 8.0 * radius)))]
         parts.append(
             B.ground_splats(look["height"], (center[0], center[2]), size, int(settings["ground_gaussians_per_axis"]),
-                            look["texture"], look["color"], detail=max(2.0, 8.0 * radius))
+                            look["texture"], look["color"], detail=detail)
         )  # fmt: skip
     sky = None if background is None else background.get("sky")
     if sky is not None:
@@ -103,6 +111,7 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
     # Static objects never move: bake their Gaussians into G_b at their pose.
     solver = simulate["solver"].values
     gobj = lift["gaussian_object"].values
+    static_parts: list[tuple[int, int]] = []
     for j in range(len(objects)):
         if solver[j] != "static":
             continue
@@ -114,9 +123,20 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
 
         ds = transform_splats(_plain(loc), R=R, t=t)
         ds = transform_splats(ds, s=S[j], t=(1 - S[j]) * c0[j] + P[j])
-        parts.append(_plain(ds))
+        look = {k: loc[k].values for k in ("ao", "shaded") if k in loc}
+        normal = loc["normal"].values @ R.T if "normal" in loc else None
+        parts.append(B.with_look(_plain(ds), normal, **look))
+        static_parts.append((j, parts[-1].sizes["gaussian"]))
     g = B.concat(parts)
+    # Which static object each Gaussian of G_b belongs to (-1: ground, sky, user PLY):
+    # render casts each static object's shadow on the rest.
+    owner = np.full(g.sizes["gaussian"], -1, dtype=np.int32)
+    start = sum(p.sizes["gaussian"] for p in parts[: len(parts) - len(static_parts)])
+    for j, n in static_parts:
+        owner[start : start + n] = j
+        start += n
     out = g.assign(
+        gaussian_owner=(("gaussian",), owner),
         similarity_scale=(("object",), S),
         similarity_translation=(("object", "xyz"), P),
         similarity_center=(("object", "xyz"), c0),

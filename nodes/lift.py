@@ -26,7 +26,7 @@ from nodes.shapes import primitive_size, shape_from_params
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried; splat volume = convex hull
+VERSION = "3"  # 2: SH carried; splat volume = convex hull. 3: normals, AO, surface opacity
 
 
 def lattice(shape, spacing: float) -> np.ndarray:
@@ -45,22 +45,49 @@ def lattice(shape, spacing: float) -> np.ndarray:
     return inside
 
 
-def _surface_splats(shape, n: int, color, seed: int) -> xr.Dataset:
+def _surface_splats(shape, n: int, color, seed: int, opacity: float = 1.0) -> xr.Dataset:
+    """Surface Gaussians of a rigid or static shape with their appearance inputs: ``normal``
+    (analytic for primitives, the face normal for meshes, the hull facet's for splat files),
+    ``ao`` (ray-cast ambient occlusion of meshes, 1 for convex shapes), ``shaded`` (False for
+    splat files, whose capture carries its own lighting) and, for ``opacity`` < 1, per-Gaussian
+    alphas that make the object's surface transmit 1 - opacity (``surface_opacity``)."""
     from cp4d_graph import splats as G
     from cp4d_graph.scene import shapes as SH
+    from cp4d_graph.splats.model import quat_to_rotmat
+    from nodes.shapes import mesh_occlusion, surface_normals
+    from solvers.splats.shading import surface_opacity
 
+    shaded = True
     if isinstance(shape, SH.MeshShape):
-        return G.splats_from_mesh(shape.mesh, n, color=color, seed=seed)
-    if isinstance(shape, SH.SplatShape):
+        ds = G.splats_from_mesh(shape.mesh, n, color=color, seed=seed)
+        normal = quat_to_rotmat(ds["rotation"].values)[:, :, 2]  # the disc's axis: face normal
+        ao = mesh_occlusion(shape.mesh, ds["position"].values, normal)
+    elif isinstance(shape, SH.SplatShape):
         ds = G.read_splats(shape.path)
         c = ds["position"].values.mean(axis=0) * shape.scale
-        return G.transform_splats(ds, s=shape.scale, t=-c)
-    return G.primitive_splats(shape.kind, primitive_size(shape), n, color=color, seed=seed)
+        ds = G.transform_splats(ds, s=shape.scale, t=-c)
+        normal = surface_normals(shape, ds["position"].values)
+        ao, shaded = np.ones(ds.sizes["gaussian"]), False
+    else:
+        ds = G.primitive_splats(shape.kind, primitive_size(shape), n, color=color, seed=seed)
+        normal = surface_normals(shape, ds["position"].values)
+        ao = np.ones(ds.sizes["gaussian"])
+    if opacity < 1.0:
+        alpha = surface_opacity(ds["position"].values, ds["scale"].values, opacity)
+        ds = ds.assign(opacity=(("gaussian",), alpha))
+    return ds.assign(
+        normal=(("gaussian", "xyz"), normal),
+        ao=(("gaussian",), ao),
+        shaded=(("gaussian",), np.full(ds.sizes["gaussian"], shaded)),
+    )
 
 
 def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
-    """Particles of a shape plus one Gaussian per particle (from the file for splat shapes)."""
+    """Particles of a shape plus one Gaussian per particle (from the file for splat shapes),
+    with each particle's rest normal n0 (of the surface nearest it; render maps it by
+    F^-T) and whether the scene light shades it (not for splat files: captured light)."""
     from cp4d_graph.scene import shapes as SH
+    from nodes.shapes import surface_normals
 
     if isinstance(shape, SH.SplatShape):
         from cp4d_graph.splats import read_splats
@@ -75,6 +102,8 @@ def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
             ds["opacity"].values,
             ds["color"].values,
             ds["sh"].values if "sh" in ds else None,
+            surface_normals(shape, x),
+            False,
         )
     x = lattice(shape, spacing)
     n = len(x)
@@ -87,7 +116,13 @@ def _particle_splats(shape, spacing: float, color, rng: np.random.Generator):
         np.full(n, 0.9),
         col,
         None,
+        surface_normals(shape, x),
+        True,
     )
+
+
+def _cat_rows(parts: list[np.ndarray], width: tuple, dtype=np.float64) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype) if parts else np.zeros((0,) + width, dtype)
 
 
 def particle_spacings(objects, geometry, cells_across, ppc, particles_across) -> dict[str, float]:
@@ -141,9 +176,8 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
         shape = shape_from_params(g["shape"])
         volume[i] = shape.volume()
         if g["solver"] in ("rigid", "static"):
-            ds = _surface_splats(
-                shape, int(lift["gaussians_per_object"]), g["color"], ctx.seed % 2**31 + i
-            )
+            ds = _surface_splats(shape, int(lift["gaussians_per_object"]), g["color"],
+                                 ctx.seed % 2**31 + i, float(g.get("opacity", 1.0)))  # fmt: skip
             g_parts.append(ds)
             g_obj.append(np.full(ds.sizes["gaussian"], i, dtype=np.int32))
         else:
@@ -193,6 +227,14 @@ def lift(ctx, *, objects, geometry, lift, cells_across, ppc, particles_across) -
             if arr is not None:
                 full[:, : arr.shape[1]] = arr
             data[key] = ((dim, "sh_coeff", "rgb"), full)
+    data["normal"] = (("gaussian", "xyz"), _cat_rows([d["normal"].values for d in g_parts], (3,)))
+    data["ao"] = (("gaussian",), _cat_rows([d["ao"].values for d in g_parts], ()))
+    data["shaded"] = (("gaussian",), _cat_rows([d["shaded"].values for d in g_parts], (), bool))
+    data["particle_normal"] = (("particle", "xyz"), _cat_rows([p[6] for p in p_parts], (3,)))
+    data["particle_shaded"] = (
+        ("particle",),
+        _cat_rows([np.full(len(p[0]), p[7]) for p in p_parts], (), bool),
+    )
     data["gaussian_object"] = (
         ("gaussian",),
         np.concatenate(g_obj) if g_obj else np.zeros(0, np.int32),

@@ -13,8 +13,17 @@ colliders), so they are the same whichever solver produced the frames:
 - ``momentum_error``: relative deviation of the total momentum from P(0) + M g t over the
   frames before any object comes within ``contact_margin`` of the ground or a static
   collider, i.e. where no external force but gravity acts (NaN when there are none).
+- ``leaked_particles``: particles (MPM or PBD, present at t = 0) that start inside a
+  container and end outside it.  A container is a group of static objects whose world
+  boxes touch (a tank's walls, a bowl), its box their union; inside means within its
+  x-z footprint and above its floor (fluid may slosh above the rim); outside at the end
+  means beyond the footprint grown by half a particle spacing.
+- ``out_of_bounds_particles``: fluid particles that end on or beyond PBD's walls (the
+  scene's t = 0 bounds grown by a quarter of its size, ``runs.fluid_domain``): held by a
+  wall that is not in the scene.
 - ``substeps_<solver>``, ``wall_time_s``, ``peak_rss_bytes`` of the simulation.
-- ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing).
+- ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing),
+  no leaked and no out-of-bounds particle.
 """
 
 from __future__ import annotations
@@ -30,7 +39,7 @@ from nodes.world import static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "1"
+VERSION = "2"  # 2: leaked_particles, out_of_bounds_particles
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
 
@@ -124,6 +133,7 @@ def metrics(
         np.nanmin(lift["spacing"].values) if np.isfinite(lift["spacing"].values).any() else np.inf
     )
     pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
+    leaked, oob = leak_counts(sim, lift, objects, geometry, initial, ground)
     meta = _meta(sim)
     eng = sim.attrs.get("cp4d", {}) if isinstance(sim.attrs.get("cp4d"), dict) else {}
     data = {
@@ -137,7 +147,23 @@ def metrics(
         # An emitter injects energy: the energy test does not apply to such scenes.
         "valid": (
             (),
-            bool(nan_free and (emitting or gain <= ENERGY_GAIN_MAX) and pen <= pen_limit),
+            bool(
+                nan_free
+                and (emitting or gain <= ENERGY_GAIN_MAX)
+                and pen <= pen_limit
+                and leaked == 0
+                and oob == 0
+            ),
+        ),
+        "leaked_particles": (
+            (),
+            leaked,
+            {"long_name": "particles that left the container they started in"},
+        ),
+        "out_of_bounds_particles": (
+            (),
+            oob,
+            {"long_name": "fluid particles held by PBD's domain walls"},
         ),
         "wall_time_s": (
             (),
@@ -158,6 +184,76 @@ def metrics(
         {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
     )
     return ds
+
+
+def containers(objects, geometry, initial) -> list[tuple[np.ndarray, np.ndarray]]:
+    """World boxes (lo, hi) of the groups of static objects whose boxes touch (1 mm)."""
+    from cp4d_graph.scene.geometry import world_aabb
+    from cp4d_graph.scene.schema import SceneObject, StaticMaterial
+    from nodes.shapes import shape_from_params
+
+    boxes = []
+    for n in objects:
+        g = geometry[n]
+        if g["solver"] != "static" or g["shape"] is None:
+            continue
+        o = SceneObject(name=n, shape=shape_from_params(g["shape"]), material=StaticMaterial(),
+                        position=tuple(initial[n]["position"]),
+                        orientation=tuple(initial[n]["orientation"]))  # fmt: skip
+        boxes.append(tuple(np.asarray(b, float) for b in world_aabb(o)))
+    groups = [[b] for b in boxes]
+    merged = True
+    while merged:  # union of touching boxes until no two groups touch
+        merged = False
+        for a in range(len(groups)):
+            for b in range(a + 1, len(groups)):
+                lo_a, hi_a = _union(groups[a])
+                lo_b, hi_b = _union(groups[b])
+                if np.all(lo_a <= hi_b + 1e-3) and np.all(lo_b <= hi_a + 1e-3):
+                    groups[a] += groups.pop(b)
+                    merged = True
+                    break
+            if merged:
+                break
+    return [_union(g) for g in groups]
+
+
+def _union(boxes):
+    return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
+
+
+def leak_counts(sim, lift, objects, geometry, initial, ground) -> tuple[int, int]:
+    """(leaked_particles, out_of_bounds_particles): see the module docstring."""
+    if "position" not in sim:
+        return 0, 0
+    from nodes.runs import fluid_domain
+    from nodes.world import world_bounds
+
+    x = sim["position"].values
+    x0, x1 = x[0].astype(np.float64), x[-1].astype(np.float64)
+    owner = sim["particle_object"].values
+    spacing = lift["spacing"].values[owner]
+    spacing = np.where(np.isfinite(spacing), spacing, 0.0)
+    alive = np.isfinite(x0).all(axis=1) & np.isfinite(x1).all(axis=1)
+    leaked = np.zeros(len(x0), bool)
+    for lo, hi in containers(objects, geometry, initial):
+        xz = [0, 2]
+        start = alive & np.all((x0[:, xz] > lo[xz]) & (x0[:, xz] < hi[xz]), axis=1)
+        start &= x0[:, 1] >= lo[1] - spacing
+        g = 0.5 * spacing[:, None]
+        out = np.any((x1[:, xz] < lo[xz] - g) | (x1[:, xz] > hi[xz] + g), axis=1)
+        leaked |= start & out
+    oob = 0
+    fluid = np.asarray([geometry[n]["solver"] == "pbd" for n in objects])[owner]
+    if fluid.any():
+        dlo, dhi = fluid_domain(*world_bounds(objects, geometry, initial), ground)
+        g = 0.5 * spacing[:, None]
+        end = np.isfinite(x1).all(axis=1) & fluid
+        side = [0, 2]
+        held = np.any((x1[:, side] <= dlo[side] + g) | (x1[:, side] >= dhi[side] - g), axis=1)
+        held |= x1[:, 1] >= dhi[1] - g[:, 0]
+        oob = int(np.sum(end & held))
+    return int(leaked.sum()), oob
 
 
 def _nan_free(sim: xr.Dataset, dyn: np.ndarray) -> bool:

@@ -18,26 +18,47 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cp4d_graph.contract import Artifact, node
+from cp4d_graph.contract import Artifact, node, param
 from cp4d_graph.scene.geometry import rotation_matrix
 from nodes import background as B
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried and rotated; rigid Gaussians about the body COM
+VERSION = "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM. 3: lighting,
+# shadows, anisotropic absorbing fluid, fading ground
+SHADOW_RES = 128  # texels across each occluder's shadow map
 
 
 class FrameBuilder:
     """World Gaussians of any frame from lift + simulate + compose (no per-frame storage)."""
 
     def __init__(
-        self, lift: xr.Dataset, sim: xr.Dataset, comp: xr.Dataset, objects: list[str]
+        self,
+        lift: xr.Dataset,
+        sim: xr.Dataset,
+        comp: xr.Dataset,
+        objects: list[str],
+        light: dict | None = None,
+        shadows: bool = True,
+        horizon=(1.0, 1.0, 1.0),
     ) -> None:
+        """``light`` ({direction, color, ambient}; None: colours as stored, unlit) shades
+        every cp4d-made Gaussian each frame; ``shadows`` adds the cast shadows."""
         self.objects = objects
+        self.light = light
+        self.shadows = shadows and light is not None
+        self.horizon = np.asarray(horizon, dtype=float)
         self.bg = B.splat_dataset(
             *(comp[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
             sh=comp["sh"].values if "sh" in comp else None,
+        )
+        n_bg = self.bg.sizes["gaussian"]
+        look = B.with_look(self.bg, *(comp[k].values if k in comp else None for k in B.LOOK))
+        self.bg_normal = look["normal"].values * look["shaded"].values[:, None]
+        self.bg_ao, self.bg_fog = look["ao"].values, look["fog"].values
+        self.bg_owner = (
+            comp["gaussian_owner"].values if "gaussian_owner" in comp else np.full(n_bg, -1)
         )
         self.S = comp["similarity_scale"].values
         self.P = comp["similarity_translation"].values
@@ -51,6 +72,13 @@ class FrameBuilder:
         self.g = {k: lift[k].values for k in ("scale", "rotation", "opacity", "color")}
         self.g_sh = lift["sh"].values if "sh" in lift else None
         self.g_obj = lift["gaussian_object"].values
+        n_g = len(self.g_pos)
+        self.g_normal = (
+            (lift["normal"].values * lift["shaded"].values[:, None])
+            if "normal" in lift
+            else np.zeros((n_g, 3))
+        )
+        self.g_ao = lift["ao"].values if "ao" in lift else np.ones(n_g)
         self.has_particles = "position" in sim
         if self.has_particles:
             self.x = sim["position"]  # lazy: one frame at a time
@@ -65,31 +93,93 @@ class FrameBuilder:
             self.color_of = lift["object_color"].values
             self.lift_index = sim["particle_lift_index"].values
             self.q0 = sim["initial_orientation"].values
+            n_p = len(self.pg_obj)
+            self.pg_normal = (lift["particle_normal"].values * lift["particle_shaded"].values[:, None]
+                              if "particle_normal" in lift else np.zeros((n_p, 3)))  # fmt: skip
+        # The static objects' shadows never change: cast them once.
+        self.bg_vis = np.ones(n_bg)
+        if self.shadows:
+            lit = np.linalg.norm(self.bg_normal, axis=1) > 0
+            for j in np.unique(self.bg_owner[self.bg_owner >= 0]):
+                occ = self.bg_owner == j
+                recv = np.flatnonzero(lit & ~occ)
+                self.bg_vis[recv] *= 1.0 - self._coverage(self.bg.isel(gaussian=np.flatnonzero(occ)),
+                                                          self.bg["position"].values[recv])  # fmt: skip
 
     def body(self, t: int, j: int) -> xr.Dataset:
         """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
-        (x_m - com_m), SH rotated with the body (transform_splats)."""
+        (x_m - com_m), SH rotated with the body (transform_splats), world normals R(q_t) n_m
+        (so the light stays fixed in the world while the body turns)."""
         from cp4d_graph.splats import transform_splats
 
         sel = np.flatnonzero(self.g_obj == j)
         local = B.splat_dataset(self.g_pos[sel] - self.com_m[j], *(self.g[k][sel] for k in ("scale", "rotation",
                                 "opacity", "color")), sh=None if self.g_sh is None else self.g_sh[sel])  # fmt: skip
-        return transform_splats(local, R=self.quat[t, j], t=self.com[t, j])
+        ds = transform_splats(local, R=self.quat[t, j], t=self.com[t, j])
+        R = rotation_matrix(self.quat[t, j])
+        return B.with_look(ds, self.g_normal[sel] @ R.T, self.g_ao[sel], np.ones(len(sel), bool))
 
     def frame(self, t: int) -> xr.Dataset:
-        parts = [self.bg]
+        """The world Gaussians of frame t, lit by the scene light (when one is given)."""
+        parts = [B.with_look(self.bg, self.bg_normal, self.bg_ao, None, self.bg_fog)]
+        owner = [self.bg_owner]
         for j in range(len(self.objects)):
             if self.solver[j] != "rigid":
                 continue
             parts.append(self._similar(j, self.body(t, j)))
+            owner.append(np.full(parts[-1].sizes["gaussian"], 100_000 + j))
         if self.has_particles:
-            parts += self._particles(t)
-        return B.concat(parts)
+            for j, ds in self._particles(t):
+                parts.append(ds)
+                owner.append(np.full(ds.sizes["gaussian"], 100_000 + j))
+        ds = B.concat(parts)
+        if self.light is None:
+            return B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
+                                   sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        return self._lit(ds, np.concatenate(owner))
 
-    def _particles(self, t: int) -> list[xr.Dataset]:
+    def _coverage(self, occ: xr.Dataset, points: np.ndarray) -> np.ndarray:
+        from solvers.splats.shading import shadow_coverage
+
+        return shadow_coverage(occ["position"].values, occ["scale"].values, occ["rotation"].values,
+                               occ["opacity"].values, points, self.light["direction"], SHADOW_RES)  # fmt: skip
+
+    def _lit(self, ds: xr.Dataset, owner: np.ndarray) -> xr.Dataset:
+        """Shade every Gaussian with a normal (``shade``): each dynamic object casts its
+        shadow on the static background (plus the static objects' own, cast once) and on
+        the other dynamic objects; the far ground fades to the horizon colour."""
+        from solvers.splats.shading import shade
+
+        L = self.light
+        n = ds["normal"].values
+        vis = np.ones(ds.sizes["gaussian"])
+        n_bg = len(self.bg_owner)
+        vis[:n_bg] = self.bg_vis
+        if self.shadows:
+            lit = np.linalg.norm(n, axis=1) > 0
+            pos = ds["position"].values
+            for o in np.unique(owner[owner >= 100_000]):
+                occ = np.flatnonzero(owner == o)
+                recv = np.flatnonzero(lit & (owner != o))
+                vis[recv] *= 1.0 - self._coverage(ds.isel(gaussian=occ), pos[recv])
+        col = shade(
+            ds["color"].values, n, L["direction"], L["color"], L["ambient"], vis, ds["ao"].values
+        )
+        f = ds["fog"].values[:, None]
+        col = (1.0 - f) * col + f * self.horizon[None, :]
+        return B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity")), col,
+                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+
+    def _particles(self, t: int) -> list[tuple[int, xr.Dataset]]:
+        """(object, world Gaussians with their look) of every MPM and PBD object at frame t.
+
+        MPM normals follow the deformation, n = F^-T R(q0) n0 (normalised): the normal of a
+        deformed material plane.  Fluids get the anisotropic surface of ``fluid_surface``
+        and the Beer-Lambert tint of their depth below the free surface."""
         from cp4d_graph.splats import deform_splats
-        from cp4d_graph.splats.model import quat_multiply
+        from cp4d_graph.splats.model import quat_multiply, rotmat_to_quat
         from solvers.splats.sh import rotate_sh
+        from solvers.splats.shading import absorbed_color, fluid_surface
 
         x = self.x.isel(time=t).values.astype(np.float64)
         F = self.F.isel(time=t).values.astype(np.float64) if self.F is not None else None
@@ -126,19 +216,48 @@ class FrameBuilder:
                 # deform_splats then applies F's polar rotation.
                 sh = np.concatenate([rotate_sh(self.pg_sh[from_lift], rotation_matrix(self.q0[j])),
                                      np.zeros((n_born,) + self.pg_sh.shape[1:])]).astype(self.pg_sh.dtype)  # fmt: skip
+            R0 = rotation_matrix(self.q0[j])
+            normal = np.concatenate([self.pg_normal[from_lift] @ R0.T, np.zeros((n_born, 3))])
+            if self.solver[j] == "pbd":
+                sig, axes, normal, depth = fluid_surface(pos, spacing)
+                scale, rot = sig, rotmat_to_quat(axes)
+                col = absorbed_color(self.color_of[j], depth)
             ds = B.splat_dataset(pos, scale, rot, op, col, sh=sh)
             if self.solver[j] == "mpm" and F is not None:
-                ds = deform_splats(ds, F[live[order]], pos)
-            out.append(self._similar(j, ds))
+                Fl = F[live[order]]
+                ds = deform_splats(ds, Fl, pos)
+                m = np.linalg.solve(np.swapaxes(Fl, 1, 2), normal[:, :, None])[:, :, 0]  # F^-T n0
+                normal = m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+                normal *= np.linalg.norm(self.pg_normal[from_lift], axis=1, keepdims=True) > 0
+            shaded = np.linalg.norm(normal, axis=1) > 0
+            out.append((j, B.with_look(self._similar(j, ds), normal, None, shaded)))
         return out
 
     def _similar(self, j: int, ds: xr.Dataset) -> xr.Dataset:
         """Object j's similarity x -> S (x - c0) + c0 + P (a uniform scale and a translation
         leave view directions, hence SH, unchanged)."""
         S, P, c0 = self.S[j], self.P[j], self.c0[j]
-        return B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
-                               ds["rotation"].values, ds["opacity"].values, ds["color"].values,
-                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        out = B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
+                              ds["rotation"].values, ds["opacity"].values, ds["color"].values,
+                              sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        if "normal" in ds:
+            out = B.with_look(out, *(ds[k].values for k in B.LOOK))
+        return out
+
+
+def scene_light(light: dict | None, plan_light: dict | None = None) -> dict:
+    """The light render uses: the plan's ``background.lighting`` (text pipeline) when
+    present, else the scene file's ``light``, else ``schema.Light()``; direction normalised."""
+    from dataclasses import asdict
+
+    from cp4d_graph.scene.schema import Light
+    from solvers.splats.shading import unit
+
+    default = asdict(Light())
+    src = plan_light if plan_light is not None else light if light is not None else default
+    out = {**default, **{k: v for k, v in src.items() if v is not None}}
+    return {"direction": unit(out["direction"]).tolist(), "color": [float(c) for c in out["color"]],
+            "ambient": float(out["ambient"])}  # fmt: skip
 
 
 def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
@@ -193,20 +312,25 @@ def _render_view(builder, cams, frames, bgcolor):
         "render": "settings.render",
         "time": "time",
         "sky": "background.sky",
+        "light": param("light", default=None),
+        "plan_light": param("plan.background.lighting", default=None),
     },
     inputs={"lift": "lift", "simulate": "simulate", "compose": "compose"},
 )
-def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, render, time, sky):
+def render_node(
+    ctx, lift, simulate, compose, *, objects, cameras, outputs, render, time, sky, light, plan_light
+):
     """Reference and orbit videos with depth and alpha (see module docstring)."""
     import xarray as xr
 
     from cp4d_graph.splats import write_video
 
-    builder = FrameBuilder(lift, simulate, compose, objects)
+    bgcolor = tuple(sky["horizon"]) if sky else (1.0, 1.0, 1.0)
+    builder = FrameBuilder(lift, simulate, compose, objects, scene_light(light, plan_light),
+                           horizon=bgcolor)  # fmt: skip
     T = simulate.sizes["time"]
     stride = int(render["frame_stride"])
     ref_frames = list(range(0, T, stride))
-    bgcolor = tuple(sky["horizon"]) if sky else (1.0, 1.0, 1.0)
     cam, orbit_cams = cameras_for(cameras, render, compose)
     data = {}
     files = []

@@ -219,7 +219,7 @@ def _show(v: Any) -> str:
 
 _TOP = (
     "name", "description", "duration", "fps", "gravity", "preset", "seed", "ground",
-    "background", "objects", "cameras", "outputs", "settings",
+    "background", "objects", "cameras", "outputs", "settings", "light",
 )  # fmt: skip
 
 
@@ -681,6 +681,7 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
                 ply_stride=c.number(od, "ply_stride", op, 1, integer=True, ge=1) or 1,
                 video=c.choice(od, "video", op, ("mp4", "gif"), "mp4") or "mp4",
             )
+    light = _light(c, top["light"], ("light",)) if top.get("light") is not None else S.Light()
     overrides = _settings(c, top["settings"], ("settings",)) if "settings" in top else {}
     if not c.issues and all(o is not None for o in objects):
         from cp4d_graph.scene.geometry import check_initial_overlaps
@@ -713,7 +714,27 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
         seed=seed,
         file=None if marked.file == "<string>" else marked.file,
         description=description,
+        light=light or S.Light(),
     )
+
+
+def _light(c: _Checker, v: Any, path: tuple) -> S.Light | None:
+    """``light: {direction, color, ambient}`` (defaults: ``schema.Light``)."""
+    d = c.mapping(v, path, ("direction", "color", "ambient"))
+    if d is None:
+        return None
+    direction = c.vector(d, "direction", path, 3, S.Light.direction)
+    if direction is not None and math.sqrt(sum(x * x for x in direction)) < 1e-9:
+        c.error(path + ("direction",), "must not be zero (a vector towards the sun, y up)")
+        direction = None
+    elif direction is not None:
+        norm = math.sqrt(sum(x * x for x in direction))
+        direction = tuple(x / norm for x in direction)
+    color = c.vector(d, "color", path, 3, S.Light.color, lo=0.0, hi=4.0)
+    ambient = c.number(d, "ambient", path, S.Light.ambient, ge=0, le=4)
+    if direction is None or color is None or ambient is None:
+        return None
+    return S.Light(direction, color, ambient)
 
 
 def load_scene(

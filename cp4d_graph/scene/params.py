@@ -20,8 +20,9 @@ path                      content                                     read by
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
 ``settings.background``
-``cameras``, ``outputs``  views, resolution, PLY export               render
-``settings.render``
+``cameras``, ``outputs``  views, resolution, PLY export, the light     render
+``settings.render``,
+``light``
 ``seed``                  the scene's seed                            lift (sampling)
 ========================  ==========================================  ===================
 
@@ -111,6 +112,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
             "orbit": None if cams.orbit is None else asdict(cams.orbit),
         },
         "outputs": asdict(scene.outputs),
+        "light": asdict(scene.light),
         "settings": scene.settings,
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
     }

@@ -187,6 +187,16 @@ class Sky:
 
 
 @dataclass(frozen=True)
+class Light:
+    """The scene light render bakes into cp4d-made Gaussians: a sun (``direction``: towards
+    it, y up; ``color``: its irradiance per channel) and a sky of strength ``ambient``."""
+
+    direction: Vec3 = (0.35, 0.85, 0.4)
+    color: Vec3 = (0.85, 0.82, 0.76)
+    ambient: float = 0.35
+
+
+@dataclass(frozen=True)
 class Background:
     """A user 3DGS PLY background; ``ground_height`` is where its collider plane lies."""
 
@@ -255,6 +265,7 @@ class Scene:
     seed: int = 0
     file: str | None = None
     description: str = ""
+    light: Light = field(default_factory=Light)
 
     @property
     def n_frames(self) -> int:

@@ -1,0 +1,258 @@
+"""Baked appearance of cp4d-made Gaussians: shading, shadows, surface opacity, fluid surfaces.
+
+A captured 3DGS scene carries its lighting in its colours; cp4d's own objects and
+procedural backgrounds get theirs here, from a scene light (a sun and a sky):
+
+- ``shade``: colour = albedo * (sun * max(0, n.l) * V + ambient * H(n) * AO), with V the
+  sun's visibility (1 - shadow coverage) and H(n) = (1 + n_y)/2 + GROUND_BOUNCE (1 - n_y)/2
+  the irradiance of a uniform sky hemisphere over a grey ground: exactly a degree-1
+  spherical harmonic of the normal.  The sun term is the exact clamped cosine (a degree-1
+  SH would blur the terminator).  Shading is evaluated with world-frame normals each frame,
+  so the light stays fixed in the world while a body turns or deforms.
+- ``shadow_coverage``: soft shadows of an occluder's Gaussians on receiver points: the
+  occluder is rasterised from the light (a distant narrow camera, i.e. nearly orthographic)
+  into a coverage map, alpha = 1 - prod(1 - alpha_i G_i) per texel, the exact opacity of
+  the true shape along each light ray; a receiver farther from the light than the occluder
+  reads its texel.
+- ``surface_opacity``: per-Gaussian alpha such that a surface layer sampled by overlapping
+  Gaussians transmits a given fraction, wherever one looks through it.
+- ``fluid_surface``: anisotropic Gaussians of fluid particles from their neighbourhood
+  covariance (Yu & Turk 2013), the surface normal, and the depth below the free surface.
+
+Arrays in, arrays out; no graph imports.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from solvers.splats.raster_numba import ALPHA_MAX, ALPHA_MIN, rasterize
+
+GROUND_BOUNCE = 0.3  # sky light reflected by the ground, relative to the sky's (grey ground)
+
+
+def unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return v / max(float(np.linalg.norm(v)), 1e-300)
+
+
+def shade(
+    albedo: np.ndarray,
+    normal: np.ndarray,
+    light_dir,
+    light_color,
+    ambient: float,
+    visibility: np.ndarray | None = None,
+    ao: np.ndarray | None = None,
+) -> np.ndarray:
+    """Lit colours (N, 3) of Gaussians with world normals (N, 3); rows whose normal is zero
+    are unlit (captured or emissive: sky, user PLY) and keep their albedo."""
+    albedo = np.asarray(albedo, dtype=np.float64)
+    n = np.asarray(normal, dtype=np.float64)
+    length = np.linalg.norm(n, axis=1)
+    lit = length > 1e-9
+    n = n / np.maximum(length, 1e-300)[:, None]
+    ndl = np.clip(n @ unit(light_dir), 0.0, None)
+    if visibility is not None:
+        ndl = ndl * visibility
+    hemi = 0.5 * (1.0 + n[:, 1]) + GROUND_BOUNCE * 0.5 * (1.0 - n[:, 1])
+    if ao is not None:
+        hemi = hemi * ao
+    E = (
+        ndl[:, None] * np.asarray(light_color, dtype=np.float64)[None, :]
+        + float(ambient) * hemi[:, None]
+    )
+    out = np.where(lit[:, None], albedo * E, albedo)
+    return np.clip(out, 0.0, 1.0)
+
+
+def sun_irradiance(normal: np.ndarray, light_dir, light_color) -> np.ndarray:
+    """The sun's part of ``shade``'s irradiance (N, 3), what a shadow removes."""
+    n = np.asarray(normal, dtype=np.float64)
+    length = np.linalg.norm(n, axis=1)
+    ndl = np.clip((n / np.maximum(length, 1e-300)[:, None]) @ unit(light_dir), 0.0, None)
+    ndl[length <= 1e-9] = 0.0
+    return ndl[:, None] * np.asarray(light_color, dtype=np.float64)[None, :]
+
+
+# --- shadows -----------------------------------------------------------------------------------
+
+
+def shadow_coverage(
+    means: np.ndarray,
+    scales: np.ndarray,
+    quats: np.ndarray,
+    opacities: np.ndarray,
+    receivers: np.ndarray,
+    light_dir,
+    resolution: int = 128,
+    bias: float | None = None,
+) -> np.ndarray:
+    """Fraction of the sun blocked at each receiver point (M,) by one occluder's Gaussians.
+
+    The occluder is rendered from a camera 1e3 bounding radii away along the light (rays
+    parallel to 1e-3 rad), framing its bounding sphere in ``resolution``^2 texels; a
+    receiver behind the occluder's expected light depth (by more than ``bias``, default two
+    of the occluder's largest Gaussian scales) reads the bilinear coverage of its texel.
+    """
+    m = len(receivers)
+    out = np.zeros(m)
+    if len(means) == 0 or m == 0:
+        return out
+    l = unit(light_dir)
+    lo, hi = means.min(axis=0), means.max(axis=0)
+    c = 0.5 * (lo + hi)
+    smax = float(scales.max())
+    r = 0.5 * float(np.linalg.norm(hi - lo)) + 3.0 * smax + 1e-6
+    D = 1e3 * r
+    eye = c + D * l
+    # Camera frame (OpenCV: x right, y down, z forward = -l).
+    z = -l
+    helper = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    x = unit(np.cross(helper, z))
+    y = np.cross(z, x)
+    R = np.stack([x, y, z])
+    V = np.eye(4)
+    V[:3, :3] = R
+    V[:3, 3] = -R @ eye
+    f = 0.5 * resolution * D / r
+    intr = np.array([f, f, 0.5 * (resolution - 1), 0.5 * (resolution - 1)])
+    _, alpha, depth, _ = rasterize(means, scales, quats, opacities, np.zeros((len(means), 3)),
+                                   V, intr, resolution, resolution, near=D - 2 * r, far=D + 2 * r)  # fmt: skip
+    pc = receivers @ R.T + V[:3, 3]
+    u = f * pc[:, 0] / pc[:, 2] + intr[2]
+    v = f * pc[:, 1] / pc[:, 2] + intr[3]
+    inside = (u >= 0) & (u <= resolution - 1) & (v >= 0) & (v <= resolution - 1)
+    if not inside.any():
+        return out
+    ui, vi = u[inside], v[inside]
+    u0 = np.clip(np.floor(ui).astype(int), 0, resolution - 2)
+    v0 = np.clip(np.floor(vi).astype(int), 0, resolution - 2)
+    fu, fv = ui - u0, vi - v0
+    cov = np.zeros(len(ui))
+    occ_z = np.zeros(len(ui))
+    for du, dv, w in (
+        (0, 0, (1 - fu) * (1 - fv)),
+        (1, 0, fu * (1 - fv)),
+        (0, 1, (1 - fu) * fv),
+        (1, 1, fu * fv),
+    ):
+        a = alpha[v0 + dv, u0 + du]
+        cov += w * a
+        occ_z += w * a * depth[v0 + dv, u0 + du]
+    occ_z = np.where(cov > 1e-9, occ_z / np.maximum(cov, 1e-300), np.inf)
+    b = 2.0 * smax if bias is None else bias
+    behind = pc[inside, 2] > occ_z + b
+    out[np.flatnonzero(inside)] = np.where(behind, np.clip(cov, 0.0, 1.0), 0.0)
+    return out
+
+
+# --- surface opacity ---------------------------------------------------------------------------
+
+
+def surface_opacity(
+    position: np.ndarray, scale: np.ndarray, opacity: float, layers: int = 2, iterations: int = 4
+) -> np.ndarray:
+    """Per-Gaussian alpha (N,) of a surface sampled by flat Gaussians (in-plane std =
+    scale[:, 0]) so that looking through the object transmits 1 - ``opacity``.
+
+    A ray through a closed surface crosses ``layers`` layers, each to transmit
+    T = (1 - opacity)^(1/layers).  Gaussian j contributes alpha_j G_j(x) at a surface
+    point x (G the in-plane Gaussian, cut where alpha G < 1/255 as the rasterizer does),
+    so a layer transmits prod_j (1 - alpha_j G_j(x)).  Start from alpha_j = tau / C_j,
+    tau = -ln T and C_j = sum_k G_k(x_j) the sampling's coverage at x_j (so a denser patch
+    gets fainter Gaussians), then rescale until the mean log-transmission at the
+    Gaussians' centres is ln T.  The flat discs' projected footprint shrinks as 1/cos of
+    the view angle while their density grows by it, so the result holds at any angle.
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(position)
+    if opacity >= 1.0 or n == 0:
+        return np.full(n, ALPHA_MAX)
+    T = (1.0 - float(opacity)) ** (1.0 / layers)
+    tau = -math.log(T)
+    s = np.asarray(scale, dtype=np.float64)[:, 0]
+    tree = cKDTree(position)
+    pairs = tree.query_pairs(3.5 * float(s.max()), output_type="ndarray")
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], np.arange(n)])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], np.arange(n)])
+    d2 = np.sum((position[i] - position[j]) ** 2, axis=1)
+    G = np.exp(-0.5 * d2 / s[j] ** 2)  # Gaussian j at the centre of i
+    C = np.bincount(i, weights=G, minlength=n)
+    alpha = tau / C
+    k = 1.0
+    for _ in range(iterations):
+        a = np.clip(k * alpha[j] * G, 0.0, ALPHA_MAX)
+        a = np.where(a >= ALPHA_MIN, a, 0.0)
+        logT = np.bincount(i, weights=np.log1p(-a), minlength=n)
+        k *= tau / max(-float(logT.mean()), 1e-12)
+    return np.clip(k * alpha, ALPHA_MIN, ALPHA_MAX)
+
+
+# --- fluids ------------------------------------------------------------------------------------
+
+
+def fluid_surface(
+    x: np.ndarray, spacing: float, k_max: float = 4.0, neighbours: int = 26
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Anisotropic Gaussians of fluid particles: (scale (N,3), rotation matrices (N,3,3),
+    normal (N,3), depth below the free surface (N,)).
+
+    Each particle's neighbourhood within h = 2 spacing gives a weighted covariance C
+    (weights 1 - (r/h)^3).  Its eigenvectors are the Gaussian's axes; the eigenvalues,
+    clamped to a ratio of at most ``k_max`` and normalised to keep the volume of an
+    isotropic Gaussian of std 0.75 spacing (so neighbours fuse into one surface), its
+    scales: a surface particle, whose neighbours lie on one side, becomes a disc along the
+    surface.  The normal is the smallest axis, pointing away from the neighbours' centroid.
+    Depth below the surface: the highest particle within one spacing in x, z minus y.
+    """
+    from scipy.spatial import cKDTree
+
+    n = len(x)
+    base = 0.75 * spacing
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0)
+    h = 2.0 * spacing
+    tree = cKDTree(x)
+    k = min(neighbours, n)
+    d, idx = tree.query(x, k=k, distance_upper_bound=h)
+    d, idx = np.atleast_2d(d.reshape(n, -1)), np.atleast_2d(idx.reshape(n, -1))
+    ok = np.isfinite(d)
+    w = np.where(ok, 1.0 - (np.minimum(d, h) / h) ** 3, 0.0)
+    xn = x[np.where(ok, idx, 0)]
+    wsum = w.sum(axis=1)
+    mean = (w[:, :, None] * xn).sum(axis=1) / wsum[:, None]
+    dx = xn - mean[:, None, :]
+    C = np.einsum("nk,nki,nkj->nij", w, dx, dx) / wsum[:, None, None]
+    lam, vec = np.linalg.eigh(C)  # ascending
+    lam = np.maximum(lam, lam[:, 2:3] / k_max**2)
+    sparse = ok.sum(axis=1) < 6  # a lone droplet: isotropic
+    lam[sparse] = 1.0
+    sig = np.sqrt(np.maximum(lam, 1e-30))
+    sig = sig / np.cbrt(np.prod(sig, axis=1))[:, None] * base
+    vec[np.linalg.det(vec) < 0, :, 0] *= -1.0
+    out_dir = x - mean
+    normal = vec[:, :, 0].copy()
+    flip = np.einsum("ni,ni->n", normal, out_dir) < 0
+    normal[flip] *= -1.0
+    interior = np.linalg.norm(out_dir, axis=1) < 0.1 * spacing
+    normal[interior | sparse] = [0.0, 1.0, 0.0]
+    # Depth below the free surface, column by column.
+    cell = np.floor(x[:, [0, 2]] / spacing).astype(np.int64)
+    key = (cell[:, 0] - cell[:, 0].min()) * (int(cell[:, 1].max() - cell[:, 1].min()) + 3) + (
+        cell[:, 1] - cell[:, 1].min()
+    )
+    top = np.full(int(key.max()) + 1, -np.inf)
+    np.maximum.at(top, key, x[:, 1])
+    depth = np.maximum(top[key] - x[:, 1], 0.0)
+    return sig, vec, normal, depth
+
+
+def absorbed_color(color: np.ndarray, depth: np.ndarray, length: float = 0.1) -> np.ndarray:
+    """Beer-Lambert water colour: ``color`` is what ``length`` metres of the fluid transmit,
+    so at a depth d below the surface the tint is color^(1 + d / length)."""
+    c = np.clip(np.asarray(color, dtype=np.float64), 1e-3, 1.0)
+    return c[None, :] ** (1.0 + np.asarray(depth)[:, None] / length)
