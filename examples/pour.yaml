@@ -12,6 +12,7 @@ objects:
     material: {kind: static, friction: 0.1}
   - name: water
     position: [0, 0.6, 0]
+    color: [0.45, 0.68, 0.9]     # what 10 cm of this water transmits
     material:
       kind: fluid
       rest_density: 1000

@@ -72,6 +72,10 @@ def _surface_splats(shape, n: int, color, seed: int, opacity: float = 1.0) -> xr
         ds = G.primitive_splats(shape.kind, primitive_size(shape), n, color=color, seed=seed)
         normal = surface_normals(shape, ds["position"].values)
         ao = np.ones(ds.sizes["gaussian"])
+    if shaded:
+        # Discs of 0.9 (not 0.6) spacings in-plane: random surface samples leave no holes
+        # an opaque surface would show its inside through (about 7 % at 0.6).
+        ds = ds.assign(scale=ds["scale"] * np.array([1.5, 1.5, 1.0]))
     if opacity < 1.0:
         alpha = surface_opacity(ds["position"].values, ds["scale"].values, opacity)
         ds = ds.assign(opacity=(("gaussian",), alpha))

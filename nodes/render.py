@@ -131,7 +131,7 @@ class FrameBuilder:
         if self.has_particles:
             for j, ds in self._particles(t):
                 parts.append(ds)
-                owner.append(np.full(ds.sizes["gaussian"], 100_000 + j))
+                owner.append(np.full(ds.sizes["gaussian"], 200_000 + j))
         ds = B.concat(parts)
         if self.light is None:
             return B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
@@ -158,7 +158,7 @@ class FrameBuilder:
         if self.shadows:
             lit = np.linalg.norm(n, axis=1) > 0
             pos = ds["position"].values
-            for o in np.unique(owner[owner >= 100_000]):
+            for o in np.unique(owner[owner >= 100_000]):  # rigid 100_000 + j, particles 200_000 + j
                 occ = np.flatnonzero(owner == o)
                 recv = np.flatnonzero(lit & (owner != o))
                 vis[recv] *= 1.0 - self._coverage(ds.isel(gaussian=occ), pos[recv])
@@ -167,8 +167,13 @@ class FrameBuilder:
         )
         f = ds["fog"].values[:, None]
         col = (1.0 - f) * col + f * self.horizon[None, :]
-        return B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity")), col,
-                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        out = B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity")), col,
+                              sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        # Opaque surface Gaussians of rigid and static objects: the side facing away from a
+        # camera is hidden by the near side, but sorting splats by their centres lets a
+        # dark back face poke through a thin wall; ``_render_view`` culls them per camera.
+        surface = (owner >= 0) & (owner < 200_000) & (ds["opacity"].values >= 0.5)
+        return out.assign(cull_normal=(("gaussian", "xyz"), n * surface[:, None]))
 
     def _particles(self, t: int) -> list[tuple[int, xr.Dataset]]:
         """(object, world Gaussians with their look) of every MPM and PBD object at frame t.
@@ -245,16 +250,19 @@ class FrameBuilder:
         return out
 
 
-def scene_light(light: dict | None, plan_light: dict | None = None) -> dict:
+def scene_light(light: dict | bool | None, plan_light: dict | None = None) -> dict | None:
     """The light render uses: the plan's ``background.lighting`` (text pipeline) when
-    present, else the scene file's ``light``, else ``schema.Light()``; direction normalised."""
+    present, else the scene file's ``light``, else ``schema.Light()``; direction normalised.
+    None (the scene's ``light: false``): the stored colours, unlit."""
     from dataclasses import asdict
 
     from cp4d_graph.scene.schema import Light
     from solvers.splats.shading import unit
 
     default = asdict(Light())
-    src = plan_light if plan_light is not None else light if light is not None else default
+    if light is False and plan_light is None:
+        return None
+    src = plan_light if plan_light is not None else light if isinstance(light, dict) else default
     out = {**default, **{k: v for k, v in src.items() if v is not None}}
     return {"direction": unit(out["direction"]).tolist(), "color": [float(c) for c in out["color"]],
             "ambient": float(out["ambient"])}  # fmt: skip
@@ -286,6 +294,16 @@ def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
     return cam, views
 
 
+def facing(ds: xr.Dataset, eye: np.ndarray) -> np.ndarray:
+    """Indices of the Gaussians a camera at ``eye`` can see the front of: all but opaque
+    surface Gaussians whose ``cull_normal`` points away from it (a margin keeps the
+    silhouette's discs)."""
+    n = ds["cull_normal"].values
+    to_eye = eye[None, :] - ds["position"].values
+    d = np.einsum("ij,ij->i", n, to_eye) / np.maximum(np.linalg.norm(to_eye, axis=1), 1e-12)
+    return np.flatnonzero(d > -0.2)
+
+
 def _render_view(builder, cams, frames, bgcolor):
     from cp4d_graph.splats import render
 
@@ -295,7 +313,10 @@ def _render_view(builder, cams, frames, bgcolor):
         if f not in cache:
             cache.clear()
             cache[f] = builder.frame(f)
-        r = render(cache[f], cam, background=bgcolor, allow_empty=True, validate=False)
+        ds = cache[f]
+        if "cull_normal" in ds:
+            ds = ds.isel(gaussian=facing(ds, cam.position))
+        r = render(ds, cam, background=bgcolor, allow_empty=True, validate=False)
         rgb.append(np.clip(np.round(r.rgb * 255.0), 0, 255).astype(np.uint8))
         alpha.append(r.alpha.astype(np.float32))
         depth.append(r.depth.astype(np.float32))

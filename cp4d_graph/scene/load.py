@@ -681,7 +681,11 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
                 ply_stride=c.number(od, "ply_stride", op, 1, integer=True, ge=1) or 1,
                 video=c.choice(od, "video", op, ("mp4", "gif"), "mp4") or "mp4",
             )
-    light = _light(c, top["light"], ("light",)) if top.get("light") is not None else S.Light()
+    light: S.Light | None = S.Light()
+    if top.get("light") is False:
+        light = None  # render the stored colours unlit
+    elif top.get("light") is not None:
+        light = _light(c, top["light"], ("light",)) or S.Light()
     overrides = _settings(c, top["settings"], ("settings",)) if "settings" in top else {}
     if not c.issues and all(o is not None for o in objects):
         from cp4d_graph.scene.geometry import check_initial_overlaps
@@ -714,12 +718,17 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
         seed=seed,
         file=None if marked.file == "<string>" else marked.file,
         description=description,
-        light=light or S.Light(),
+        light=light,
     )
 
 
 def _light(c: _Checker, v: Any, path: tuple) -> S.Light | None:
-    """``light: {direction, color, ambient}`` (defaults: ``schema.Light``)."""
+    """``light: {direction, color, ambient}`` (defaults: ``schema.Light``) or ``false``."""
+    if v is True:
+        return S.Light()
+    if not isinstance(v, dict):
+        c.error(path, f"must be a mapping {{direction, color, ambient}} or false (got {_show(v)})")
+        return None
     d = c.mapping(v, path, ("direction", "color", "ambient"))
     if d is None:
         return None

@@ -112,7 +112,7 @@ def scene_params(scene: S.Scene) -> dict[str, Any]:
             "orbit": None if cams.orbit is None else asdict(cams.orbit),
         },
         "outputs": asdict(scene.outputs),
-        "light": asdict(scene.light),
+        "light": False if scene.light is None else asdict(scene.light),
         "settings": scene.settings,
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
     }

@@ -265,7 +265,7 @@ class Scene:
     seed: int = 0
     file: str | None = None
     description: str = ""
-    light: Light = field(default_factory=Light)
+    light: Light | None = field(default_factory=Light)  # None: unlit (``light: false``)
 
     @property
     def n_frames(self) -> int:

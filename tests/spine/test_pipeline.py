@@ -225,7 +225,7 @@ def test_reference_view_equals_direct_rasterizer_call(tmp_path):
 
     scene = tmp_path / "still.yaml"
     scene.write_text(
-        "name: still\nduration: 0.1\nfps: 10\ngravity: [0, 0, 0]\n"
+        "name: still\nduration: 0.1\nfps: 10\ngravity: [0, 0, 0]\nlight: false\n"
         "ground: {height: 0.0, texture: checker}\n"
         "objects:\n  - name: ball\n    shape: {sphere: {radius: 0.2}}\n    position: [0.1, 0.5, 0]\n"
         "    color: [0.9, 0.2, 0.1]\n    material: {kind: rigid, density: 500}\n"

@@ -114,7 +114,7 @@ def test_sh_splat_rigid_body_renders_as_transform_splats(tmp_path):
     _write_sh_splats(tmp_path / "crate.ply", pts, seed=3)
     scene = tmp_path / "spin.yaml"
     scene.write_text(
-        "name: spin\nduration: 0.2\nfps: 10\ngravity: [0, 0, 0]\nbackground: {sky: false}\n"
+        "name: spin\nduration: 0.2\nfps: 10\nlight: false\ngravity: [0, 0, 0]\nbackground: {sky: false}\n"
         "objects:\n  - name: crate\n    shape: {splats: {path: crate.ply}}\n    position: [0.05, 0.3, 0]\n"
         "    orientation: [0.9659258, 0, 0, 0.2588190]\n    angular_velocity: [1.0, 4.0, 2.0]\n"
         "    material: {kind: rigid, density: 600}\n" + CAMERA
@@ -185,7 +185,7 @@ def test_off_centre_mesh_rests_where_the_scene_puts_it(tmp_path):
     y0 = 0.04 + 1e-4  # centroid height of a 0.08 m prism on the ground
     scene = tmp_path / "ell.yaml"
     scene.write_text(
-        "name: ell\nduration: 0.2\nfps: 10\nground: {height: 0.0, texture: none}\nbackground: {sky: false}\n"
+        "name: ell\nduration: 0.2\nfps: 10\nlight: false\nground: {height: 0.0, texture: none}\nbackground: {sky: false}\n"
         f"objects:\n  - name: ell\n    shape: {{mesh: {{path: ell.stl}}}}\n    position: [0.02, {y0}, 0.01]\n"
         "    material: {kind: rigid, density: 700, restitution: 0.0}\n" + CAMERA
     )
@@ -221,7 +221,7 @@ def test_elastic_splat_object_end_to_end(tmp_path):
     _write_sh_splats(tmp_path / "jelly.ply", pts, seed=4, sh_amp=0.4)
     scene = tmp_path / "jelly.yaml"
     scene.write_text(
-        "name: sjelly\nduration: 0.25\nfps: 20\nground: {height: 0.0, texture: none}\nbackground: {sky: false}\n"
+        "name: sjelly\nduration: 0.25\nfps: 20\nlight: false\nground: {height: 0.0, texture: none}\nbackground: {sky: false}\n"
         "objects:\n  - name: jelly\n    shape: {splats: {path: jelly.ply}}\n    position: [0, 0.15, 0]\n"
         "    material: {kind: elastic, E: 2.0e4, nu: 0.3, density: 1000}\n" + CAMERA
     )
@@ -260,7 +260,7 @@ def test_sh_background_ply_keeps_its_sh(tmp_path):
     _write_sh_splats(tmp_path / "bg.ply", floor, seed=5)
     scene = tmp_path / "shbg.yaml"
     scene.write_text(
-        "name: shbg\nduration: 0.1\nfps: 10\nbackground: {splats: bg.ply, ground_height: 0.0, sky: false}\n"
+        "name: shbg\nduration: 0.1\nfps: 10\nlight: false\nbackground: {splats: bg.ply, ground_height: 0.0, sky: false}\n"
         "objects:\n  - name: ball\n    shape: {sphere: {radius: 0.05}}\n    position: [0, 0.3, 0]\n"
         "    material: {kind: rigid, density: 1000}\n" + CAMERA
     )

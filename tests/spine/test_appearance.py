@@ -1,0 +1,226 @@
+"""Baked appearance: Lambert shading, cast shadows, surface opacity, world-fixed light on a
+turning body, and the leak count of metrics (issue 17)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.spine.conftest import build_files, errors
+
+
+def _sphere(radius=0.3, n=6000, color=(0.8, 0.8, 0.8)):
+    from cp4d_graph.scene.shapes import Sphere
+    from nodes.lift import _surface_splats
+
+    return _surface_splats(Sphere(radius), n, list(color), seed=3)
+
+
+def test_lit_sphere_has_the_lambertian_profile_across_its_disc():
+    """Sun behind the camera, no sky: the disc shows albedo * sun * (n . l), n the sphere's
+    normal where the pixel's ray meets it (ray-sphere intersection): the classic limb
+    darkening profile sqrt(1 - rho^2) across the disc (rho: radius on the disc / R)."""
+    from cp4d_graph.splats import Camera, look_at, render
+    from solvers.splats.shading import shade, unit
+
+    R, albedo, sun = 0.3, 0.8, np.array([0.9, 0.9, 0.9])
+    ds = _sphere(R, 6000)
+    eye = np.array([0.0, 0.0, 3.0])
+    light = unit([0.0, 0.0, 1.0])
+    col = shade(ds["color"].values, ds["normal"].values, light, sun, 0.0)
+    cam = Camera.from_fov(20.0, 128, 128, look_at(eye, (0, 0, 0)))
+    img = render(ds.assign(color=(("gaussian", "rgb"), col)), cam).rgb[..., 0]
+    v, u = np.mgrid[0:128, 0:128]
+    d = np.stack([(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, np.ones_like(u, float)], -1)
+    d = d @ cam.world_to_camera[:3, :3]  # camera rays to world
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    b = d @ eye
+    disc = b * b - (eye @ eye - R * R)
+    hit = disc > 0
+    t = -b - np.sqrt(np.where(hit, disc, 0.0))
+    n = (eye + t[..., None] * d) / R
+    want = albedo * sun[0] * np.clip(n @ light, 0, None)
+    # The disc's interior (the rim mixes in the black behind it).
+    rho = np.linalg.norm(n[..., :2], axis=-1)
+    inner = hit & (rho < 0.8)
+    assert inner.sum() > 2000
+    peak = albedo * sun[0]
+    # The profile: mean brightness per ring of the disc, each within 5 % of the peak (the
+    # rings near the rim read slightly bright: overlapping flat discs on a curved surface
+    # show the ones nearer the camera, whose normals face it more).
+    ring = np.minimum((rho[inner] / 0.8 * 6).astype(int), 5)
+    for k in range(6):
+        got, exp = img[inner][ring == k].mean(), want[inner][ring == k].mean()
+        assert abs(got - exp) < 0.05 * peak, (k, got, exp)
+    assert np.median(np.abs(img[inner] - want[inner])) < 0.03 * peak
+    # Lambert, not flat: the rim ring is much darker than the centre.
+    assert img[inner][ring == 5].mean() < 0.75 * img[inner][ring == 0].mean()
+
+
+def _ground_points(side=2.0, n=160):
+    t = (np.arange(n) + 0.5) / n * side - 0.5 * side
+    gx, gz = np.meshgrid(t, t, indexing="ij")
+    return np.stack([gx.ravel(), np.zeros(gx.size), gz.ravel()], 1), (side / n) ** 2
+
+
+def test_ball_shadow_lies_on_the_light_ray_and_has_the_ball_shape():
+    from solvers.splats.shading import shadow_coverage, unit
+
+    r, c = 0.1, np.array([0.05, 0.5, -0.1])
+    ds = _sphere(r, 3000)
+    pos = ds["position"].values + c
+    g, cell = _ground_points()
+    light = unit([0.4, 1.0, 0.3])
+    cov = shadow_coverage(pos, ds["scale"].values, ds["rotation"].values, ds["opacity"].values,
+                          g, light)  # fmt: skip
+    centre = (cov[:, None] * g).sum(0) / cov.sum()
+    want = c - c[1] / light[1] * light  # the light ray through the ball's centre meets y = 0
+    assert np.linalg.norm(centre - want) < 0.01 * r / 0.1, (centre, want)
+    # The true shape: a sphere's shadow on a plane is an ellipse of area pi r^2 / cos(theta).
+    area = cov.sum() * cell
+    assert area == pytest.approx(np.pi * r * r / light[1], rel=0.12)
+    # Its long axis lies along the light's horizontal direction, with axis ratio 1/cos.
+    d = (g - centre)[:, [0, 2]]
+    M = (cov[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / cov.sum()
+    w, V = np.linalg.eigh(M)
+    assert np.sqrt(w[1] / w[0]) == pytest.approx(1 / light[1], rel=0.12)
+    along = unit(light[[0, 2]])
+    assert abs(V[:, 1] @ along) > 0.98
+
+
+def test_shadow_vanishes_when_the_light_is_parallel_to_the_ground():
+    from solvers.splats.shading import shade, shadow_coverage
+
+    ds = _sphere(0.1, 2000)
+    pos = ds["position"].values + [0.0, 0.3, 0.0]
+    g, _ = _ground_points(1.0, 60)
+    light = np.array([1.0, 0.0, 0.0])
+    cov = shadow_coverage(pos, ds["scale"].values, ds["rotation"].values, ds["opacity"].values,
+                          g, light)  # fmt: skip
+    assert cov.max() == 0.0
+    albedo = np.full((len(g), 3), 0.6)
+    up = np.tile([0.0, 1.0, 0.0], (len(g), 1))
+    lit = shade(albedo, up, light, (1, 1, 1), 0.3, 1.0 - cov)
+    dark = shade(albedo, up, light, (1, 1, 1), 0.3, np.zeros(len(g)))  # even full cover
+    np.testing.assert_allclose(lit, dark)  # a grazing sun puts nothing on the ground to remove
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 35.0])
+def test_glass_pane_transmits_one_minus_its_opacity(angle_deg):
+    """A 0.15 pane over a black background: the image's alpha is what the pane blocks."""
+    from cp4d_graph.scene.shapes import Box
+    from cp4d_graph.splats import Camera, look_at, render
+    from nodes.lift import _surface_splats
+
+    pane = _surface_splats(Box((0.6, 0.4, 0.02)), 6000, [0.8, 0.9, 0.95], seed=1, opacity=0.15)
+    a = np.radians(angle_deg)
+    eye = 2.0 * np.array([np.sin(a), 0.0, np.cos(a)])
+    cam = Camera.from_fov(12.0, 96, 96, look_at(eye, (0, 0, 0)))
+    alpha = render(pane, cam).alpha
+    inner = alpha[28:68, 28:68]  # well inside the pane's outline
+    T = 1.0 - inner
+    assert T.mean() == pytest.approx(0.85, abs=0.02)
+    assert np.percentile(T, 2) > 0.78 and np.percentile(T, 98) < 0.92  # anywhere
+    # What the issue reported: each Gaussian carrying 0.15 composites to a frosted slab.
+    frosted = render(pane.assign(opacity=pane["opacity"] * 0 + 0.15), cam).alpha[28:68, 28:68]
+    assert 1.0 - frosted.mean() < 0.6
+
+
+def _spin_scene(tmp_path, light: str) -> np.ndarray:
+    scene = tmp_path / f"spin_{len(light)}.yaml"
+    scene.write_text(
+        "name: turn\nduration: 1.0\nfps: 4\ngravity: [0, 0, 0]\nbackground: {sky: false}\n"
+        f"light: {light}\n"
+        "objects:\n  - name: cube\n    shape: {box: {extents: [0.3, 0.3, 0.3]}}\n"
+        "    position: [0, 0, 0]\n    angular_velocity: [0, 1.5707963267948966, 0]\n"
+        "    color: [0.8, 0.8, 0.8]\n    material: {kind: rigid, density: 500}\n"
+        "cameras:\n  reference: {position: [0.5, 0.6, 1.2], look_at: [0, 0, 0], fov_deg: 35, width: 64, height: 64}\n"
+        "  orbit: null\n"
+    )
+    store = tmp_path / f"store_{len(light)}"
+    r = build_files([scene], store, {"preset": {"simulate": "draft", "render": "standard"}})
+    assert r.ok, errors(r)
+    from cp4d_graph import open_scene
+
+    return open_scene(str(store), "turn")["render"]["reference_rgb"].values.astype(float)
+
+
+def test_shading_stays_fixed_in_the_world_while_the_body_turns(tmp_path):
+    """A cube turned by 90 degrees about y looks as it did (its faces swapped places), lit
+    from a fixed sun: the image of the last frame equals the first.  Each face's shade
+    also changes while it turns (the light does not turn with the body)."""
+    rgb = _spin_scene(tmp_path, "{direction: [1, 0.5, 0.2], color: [0.9, 0.9, 0.9], ambient: 0.2}")
+    first, mid, last = rgb[0], rgb[2], rgb[-1]
+    same = np.abs(last - first).mean()  # 90 degrees: the same lit cube (resampled Gaussians)
+    assert same < 4.0
+    assert np.abs(mid - first).mean() > 3.0 * same  # 45 degrees: the light falls differently
+    # The brightest face faces the sun (+x) at both ends: the right half is the lit one.
+    lum = first.mean(axis=2)
+    assert np.median(lum[20:44, 34:44]) > np.median(lum[20:44, 20:30]) + 20
+
+
+def _tank(tmp_path, name: str, walls: str) -> dict:
+    scene = tmp_path / f"{name}.yaml"
+    scene.write_text(
+        f"name: {name}\nduration: 0.6\nfps: 20\nground: {{height: 0.0, texture: plain}}\n"
+        "objects:\n  - name: water\n    shape: {box: {extents: [0.1, 0.16, 0.1]}}\n"
+        "    position: [-0.07, 0.08, 0]\n    material: {kind: fluid}\n" + walls +
+        "cameras:\n  reference: {position: [0, 0.5, 1.0], look_at: [0, 0.1, 0], width: 32, height: 32}\n"
+        "  orbit: null\n"
+    )  # fmt: skip
+    r = build_files(
+        [scene],
+        tmp_path / "store",
+        {"preset": "draft", "settings": {"pbd": {"particles_across": 6}}},
+    )
+    assert r.ok, errors(r)
+    from cp4d_graph import open_scene
+
+    m = open_scene(str(tmp_path / "store"), name)["metrics"]
+    return {k: m[k].values.item() for k in ("leaked_particles", "out_of_bounds_particles", "valid")}
+
+
+WALL = "  - {{name: {n}, shape: {{box: {{extents: {e}}}}}, position: {p}, material: {{kind: static}}}}\n"
+
+
+def test_metrics_count_particles_that_leak_out_of_their_container(tmp_path):
+    left = WALL.format(n="left", e="[0.02, 0.25, 0.14]", p="[-0.13, 0.125, 0]")
+    right = WALL.format(n="right", e="[0.02, 0.25, 0.14]", p="[0.13, 0.125, 0]")
+    back = WALL.format(n="back", e="[0.28, 0.25, 0.02]", p="[0, 0.125, -0.06]")
+    front = WALL.format(n="front", e="[0.28, 0.25, 0.02]", p="[0, 0.125, 0.06]")
+    closed = _tank(tmp_path, "closed", left + right + back + front)
+    assert closed["leaked_particles"] == 0 and closed["valid"]
+    # A tank with a low right wall: the water runs over it and across the floor.
+    low = WALL.format(n="right", e="[0.02, 0.03, 0.14]", p="[0.13, 0.015, 0]")
+    leaky = _tank(tmp_path, "leaky", left + low + back + front)
+    assert leaky["leaked_particles"] > 10
+    assert not leaky["valid"]
+
+
+def test_scene_light_is_validated_with_defaults():
+    from cp4d_graph.scene import loads_scene
+    from cp4d_graph.scene.load import SceneError
+    from cp4d_graph.scene.schema import Light
+
+    base = (
+        "name: l\nduration: 0.1\nobjects:\n  - name: b\n    shape: {sphere: {radius: 0.1}}\n"
+        "    position: [0, 1, 0]\n    material: {kind: rigid, density: 100}\n"
+    )
+    assert loads_scene(base).light == Light()
+    s = loads_scene(base + "light: {direction: [0, 2, 0], ambient: 0.1}\n")
+    assert s.light.direction == (0.0, 1.0, 0.0) and s.light.ambient == 0.1
+    assert s.light.color == Light().color
+    assert loads_scene(base + "light: false\n").light is None
+    with pytest.raises(SceneError) as e:
+        loads_scene(base + "light: {direction: [0, 0, 0], colour: [1, 1, 1], ambient: -1}\n")
+    msg = str(e.value)
+    assert "light.direction" in msg and "light.colour" in msg and "light.ambient" in msg
+
+
+def test_plan_lighting_overrides_the_scene_light():
+    from nodes.render import scene_light
+
+    plan = {"direction": [0.0, 0.0, 3.0], "color": [1.0, 0.5, 0.2], "ambient": 0.05}
+    got = scene_light({"direction": [0, 1, 0], "color": [1, 1, 1], "ambient": 0.3}, plan)
+    assert got == {"direction": [0.0, 0.0, 1.0], "color": [1.0, 0.5, 0.2], "ambient": 0.05}
+    assert scene_light(False) is None
