@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         ref = scene.params["cameras"]["reference"]
         W = 256
         H = int(round(W * ref["height"] / ref["width"]))
-        cam = Camera.from_fov(ref["fov_deg"], W, H, look_at(ref["position"], ref["look_at"], ref["up"]))
+        cam = Camera.from_fov(
+            ref["fov_deg"], W, H, look_at(ref["position"], ref["look_at"], ref["up"])
+        )
         lift, sim, comp = (arts[k].load() for k in ("lift", "simulate", "compose"))
         objs = list(sim["object"].values)
         sky = scene.params["background"]["sky"]

@@ -184,7 +184,7 @@ class FrameBuilder:
         from cp4d_graph.splats import deform_splats
         from cp4d_graph.splats.model import quat_multiply, rotmat_to_quat
         from solvers.splats.sh import rotate_sh
-        from solvers.splats.shading import absorbed_color, fluid_surface
+        from solvers.splats.shading import absorbed_color, deformed_normals, fluid_surface
 
         x = self.x.isel(time=t).values.astype(np.float64)
         F = self.F.isel(time=t).values.astype(np.float64) if self.F is not None else None
@@ -231,9 +231,7 @@ class FrameBuilder:
             if self.solver[j] == "mpm" and F is not None:
                 Fl = F[live[order]]
                 ds = deform_splats(ds, Fl, pos)
-                m = np.linalg.solve(np.swapaxes(Fl, 1, 2), normal[:, :, None])[:, :, 0]  # F^-T n0
-                normal = m / np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
-                normal *= np.linalg.norm(self.pg_normal[from_lift], axis=1, keepdims=True) > 0
+                normal = deformed_normals(Fl, normal)  # n ∝ F^-T n0
             shaded = np.linalg.norm(normal, axis=1) > 0
             out.append((j, B.with_look(self._similar(j, ds), normal, None, shaded)))
         return out

@@ -77,6 +77,16 @@ def sun_irradiance(normal: np.ndarray, light_dir, light_color) -> np.ndarray:
     return ndl[:, None] * np.asarray(light_color, dtype=np.float64)[None, :]
 
 
+def deformed_normals(F: np.ndarray, n0: np.ndarray) -> np.ndarray:
+    """Normals (N, 3) of material planes with rest normals n0 after deformation gradients F
+    (N, 3, 3): n = F^-T n0 / |F^-T n0|, since a tangent t (n0 . t = 0) maps to F t and
+    (F^-T n0) . (F t) = n0 . t = 0.  Rows with n0 = 0 (unlit) stay zero."""
+    m = np.linalg.solve(np.swapaxes(F, 1, 2), n0[:, :, None])[:, :, 0]
+    length = np.linalg.norm(m, axis=1, keepdims=True)
+    out = m / np.maximum(length, 1e-300)
+    return out * (np.linalg.norm(n0, axis=1, keepdims=True) > 0)
+
+
 # --- shadows -----------------------------------------------------------------------------------
 
 

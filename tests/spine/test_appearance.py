@@ -224,3 +224,47 @@ def test_plan_lighting_overrides_the_scene_light():
     got = scene_light({"direction": [0, 1, 0], "color": [1, 1, 1], "ambient": 0.3}, plan)
     assert got == {"direction": [0.0, 0.0, 1.0], "color": [1.0, 0.5, 0.2], "ambient": 0.05}
     assert scene_light(False) is None
+
+
+def test_deformed_normals_stay_perpendicular_to_the_deformed_surface():
+    from solvers.splats.shading import deformed_normals
+
+    rng = np.random.default_rng(0)
+    n0 = rng.normal(size=(50, 3))
+    n0 /= np.linalg.norm(n0, axis=1, keepdims=True)
+    F = np.eye(3) + 0.4 * rng.normal(size=(50, 3, 3))
+    F[np.linalg.det(F) < 0, :, 0] *= -1.0
+    t = np.cross(n0, rng.normal(size=(50, 3)))  # tangents of the rest surface
+    n = deformed_normals(F, n0)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0)
+    Ft = np.einsum("nij,nj->ni", F, t)
+    np.testing.assert_allclose(np.einsum("ni,ni->n", n, Ft), 0.0, atol=1e-12)
+    # A rotation turns the normal with the body; a stretch along the normal keeps it.
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    up = np.array([[0.0, 1.0, 0.0]])
+    np.testing.assert_allclose(deformed_normals(R[None], up), [[-1.0, 0.0, 0.0]], atol=1e-12)
+    np.testing.assert_allclose(deformed_normals(np.diag([1.0, 3.0, 1.0])[None], up), up)
+    assert not deformed_normals(np.eye(3)[None], np.zeros((1, 3))).any()
+
+
+def test_fluid_surface_particles_become_discs_along_the_surface():
+    """A block of fluid particles: interior Gaussians stay round, the top layer's flatten
+    along the surface with their normal up; depth below the free surface grows downward."""
+    from solvers.splats.shading import absorbed_color, fluid_surface
+
+    h = 0.02
+    g = np.arange(8) * h
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    sig, axes, normal, depth = fluid_surface(x, h)
+    top = (x[:, 1] == g[-1]) & (np.abs(x[:, 0] - 0.07) < 0.03) & (np.abs(x[:, 2] - 0.07) < 0.03)
+    mid = np.all(np.abs(x - 0.07) < 0.02, axis=1)
+    assert np.all(sig[top, 0] < 0.7 * sig[top, 2])  # flattened across the surface
+    np.testing.assert_allclose(normal[top], np.tile([0.0, 1.0, 0.0], (top.sum(), 1)), atol=1e-6)
+    assert np.all(sig[mid, 2] / sig[mid, 0] < 1.2)  # round inside
+    vol = np.prod(sig, axis=1)
+    np.testing.assert_allclose(vol, (0.75 * h) ** 3, rtol=1e-9)  # volume kept
+    np.testing.assert_allclose(depth, g[-1] - x[:, 1], atol=1e-12)
+    c = absorbed_color(np.array([0.5, 0.7, 0.9]), depth)
+    deep, shallow = c[x[:, 1] == 0].mean(0), c[x[:, 1] == g[-1]].mean(0)
+    np.testing.assert_allclose(shallow, [0.5, 0.7, 0.9])
+    assert np.all(deep < shallow) and deep[0] / deep[2] < 0.5 * 0.5 / 0.9  # red absorbed first
