@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     from nodes.pipeline import PIPELINE
     from nodes.render import FrameBuilder, facing, scene_light
 
-    print(f"| scene | Gaussians | plain ms | shaded ms | + shadows ms | shading % | shadows % |")
+    print("| scene | Gaussians | plain ms | shaded ms | + shadows ms | shading % | shadows % |")
     print("|---|---|---|---|---|---|---|")
     for name in a.scenes:
         path = ROOT / "examples" / f"{name}.yaml"
