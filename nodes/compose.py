@@ -98,7 +98,11 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
         reach = float(np.max(shi[[0, 2]] - slo[[0, 2]])) + 1.5 * max(
             float(shi[1]) - look["height"], 0.0
         )
-        detail = [max(2.0, 8.0 * radius), float(np.clip(reach, 0.5, max(2.0, 8.0 * radius)))]
+        fine = float(np.clip(reach, 0.5, size))
+        # Tiers from the fine square out to the whole ground, each at most 2.5 x the next:
+        # the Gaussians' size steps gently, so no tier boundary shows on the floor.
+        k = max(int(np.ceil(np.log(size / fine) / np.log(2.5))), 1)
+        detail = [fine * (size / fine) ** (i / k) for i in range(k)]
         parts.append(
             B.ground_splats(look["height"], (center[0], center[2]), size, int(settings["ground_gaussians_per_axis"]),
                             look["texture"], look["color"], detail=detail)
