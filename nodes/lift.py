@@ -12,6 +12,9 @@ diameter for an emitter that starts empty).  Particle volumes divide the shape's
 volume, so the mass is exact.  MPM and PBD particles each carry one Gaussian (position,
 covariance, colour, and the file's higher-degree SH coefficients for ``splats:`` shapes,
 as ``sh`` / ``particle_sh``): ``render`` moves those with the particles and deforms MPM ones by F.
+Appearance inputs: a normal per Gaussian and per particle from the shape, mesh ambient
+occlusion, whether the scene light shades it, and surface alphas for ``opacity`` < 1
+(``_surface_splats``).
 """
 
 from __future__ import annotations

@@ -5,7 +5,10 @@ Gaussians moved by its transform (q_t, com_t) about its model-frame centre of ma
 (``transform_splats``, which also rotates higher-degree SH), each MPM particle's Gaussian moved to the
 particle and deformed by F (Sigma_t = F Sigma_0 F^T, SH rotated by F's polar rotation), each fluid particle's Gaussian at
 the particle; then every object's similarity (S, P) from ``compose``.  Rendering is the
-Numba rasterizer of cp4d_graph.splats.  Arrays ``<view>_rgb`` (uint8, what the videos
+Numba rasterizer of cp4d_graph.splats.  Every cp4d-made Gaussian is lit each frame
+by the scene light with its world normal (sun + sky + AO, cast shadows of the moving
+objects; ``solvers/splats/shading.py``), opaque surface Gaussians facing away from a view are
+culled for it, and fluids render as anisotropic absorbing surfaces (docs/spine.md).  Arrays ``<view>_rgb`` (uint8, what the videos
 encode), ``<view>_alpha`` and ``<view>_depth`` (camera z, 0 where empty) are stored; the
 mp4 files (and per-frame 3DGS PLY files on request) are side files of the artifact.
 """
@@ -27,7 +30,7 @@ if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
 
 VERSION = "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM. 3: lighting,
 # shadows, anisotropic absorbing fluid, fading ground
-SHADOW_RES = 128  # texels across each occluder's shadow map
+SHADOW_RES = 192  # texels across a shadow map (all moving objects; each static object)
 
 
 class FrameBuilder:
@@ -103,8 +106,8 @@ class FrameBuilder:
             for j in np.unique(self.bg_owner[self.bg_owner >= 0]):
                 occ = self.bg_owner == j
                 recv = np.flatnonzero(lit & ~occ)
-                self.bg_vis[recv] *= 1.0 - self._coverage(self.bg.isel(gaussian=np.flatnonzero(occ)),
-                                                          self.bg["position"].values[recv])  # fmt: skip
+                self.bg_vis[recv] *= 1.0 - self._coverage(self.bg, self.bg["position"].values[recv],
+                                                          np.flatnonzero(occ))  # fmt: skip
 
     def body(self, t: int, j: int) -> xr.Dataset:
         """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
@@ -138,16 +141,17 @@ class FrameBuilder:
                                    sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
         return self._lit(ds, np.concatenate(owner))
 
-    def _coverage(self, occ: xr.Dataset, points: np.ndarray) -> np.ndarray:
+    def _coverage(self, ds: xr.Dataset, points: np.ndarray, occ: np.ndarray) -> np.ndarray:
+        """Sun coverage at ``points`` by the Gaussians ``occ`` of ``ds``."""
         from solvers.splats.shading import shadow_coverage
 
-        return shadow_coverage(occ["position"].values, occ["scale"].values, occ["rotation"].values,
-                               occ["opacity"].values, points, self.light["direction"], SHADOW_RES)  # fmt: skip
+        return shadow_coverage(*(ds[k].values[occ] for k in ("position", "scale", "rotation", "opacity")),
+                               points, self.light["direction"], SHADOW_RES)  # fmt: skip
 
     def _lit(self, ds: xr.Dataset, owner: np.ndarray) -> xr.Dataset:
-        """Shade every Gaussian with a normal (``shade``): each dynamic object casts its
-        shadow on the static background (plus the static objects' own, cast once) and on
-        the other dynamic objects; the far ground fades to the horizon colour."""
+        """Shade every Gaussian with a normal (``shade``): the moving objects cast their
+        shadows on the static background (plus the static objects' own, cast once), on
+        each other and on themselves; the far ground fades to the horizon colour."""
         from solvers.splats.shading import shade
 
         L = self.light
@@ -158,10 +162,12 @@ class FrameBuilder:
         if self.shadows:
             lit = np.linalg.norm(n, axis=1) > 0
             pos = ds["position"].values
-            for o in np.unique(owner[owner >= 100_000]):  # rigid 100_000 + j, particles 200_000 + j
-                occ = np.flatnonzero(owner == o)
-                recv = np.flatnonzero(lit & (owner != o))
-                vis[recv] *= 1.0 - self._coverage(ds.isel(gaussian=occ), pos[recv])
+            # One map of all moving objects (rigid 100_000 + j, particles 200_000 + j): they
+            # shadow G_b, each other and themselves (the depth bias keeps a lit face lit).
+            occ = np.flatnonzero(owner >= 100_000)
+            recv = np.flatnonzero(lit)
+            if len(occ):
+                vis[recv] *= 1.0 - self._coverage(ds, pos[recv], occ)
         col = shade(
             ds["color"].values, n, L["direction"], L["color"], L["ambient"], vis, ds["ao"].values
         )
