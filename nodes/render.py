@@ -5,7 +5,10 @@ Gaussians moved by its transform (q_t, com_t) about its model-frame centre of ma
 (``transform_splats``, which also rotates higher-degree SH), each MPM particle's Gaussian moved to the
 particle and deformed by F (Sigma_t = F Sigma_0 F^T, SH rotated by F's polar rotation), each fluid particle's Gaussian at
 the particle; then every object's similarity (S, P) from ``compose``.  Rendering is the
-Numba rasterizer of cp4d_graph.splats.  Arrays ``<view>_rgb`` (uint8, what the videos
+Numba rasterizer of cp4d_graph.splats.  Every cp4d-made Gaussian is lit each frame
+by the scene light with its world normal (sun + sky + AO, cast shadows of the moving
+objects; ``solvers/splats/shading.py``), opaque surface Gaussians facing away from a view are
+culled for it, and fluids render as anisotropic absorbing surfaces (docs/spine.md).  Arrays ``<view>_rgb`` (uint8, what the videos
 encode), ``<view>_alpha`` and ``<view>_depth`` (camera z, 0 where empty) are stored; the
 mp4 files (and per-frame 3DGS PLY files on request) are side files of the artifact.
 """
@@ -18,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cp4d_graph.contract import Artifact, node
+from cp4d_graph.contract import Artifact, node, param
 from cp4d_graph.scene.geometry import rotation_matrix
 from cp4d_graph.store import KEEPBITS_ATTR
 from nodes import background as B
@@ -26,21 +29,40 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = (
-    "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM; 3: alpha, depth to 12 bits
-)
+VERSION = "4"  # 4: lighting, shadows, anisotropic absorbing fluid, fading ground; 3: alpha,
+# depth to 12 bits; 2: SH carried and rotated; rigid Gaussians about the body COM
+SHADOW_RES = 192  # texels across a shadow map (all moving objects; each static object)
 
 
 class FrameBuilder:
     """World Gaussians of any frame from lift + simulate + compose (no per-frame storage)."""
 
     def __init__(
-        self, lift: xr.Dataset, sim: xr.Dataset, comp: xr.Dataset, objects: list[str]
+        self,
+        lift: xr.Dataset,
+        sim: xr.Dataset,
+        comp: xr.Dataset,
+        objects: list[str],
+        light: dict | None = None,
+        shadows: bool = True,
+        horizon=(1.0, 1.0, 1.0),
     ) -> None:
+        """``light`` ({direction, color, ambient}; None: colours as stored, unlit) shades
+        every cp4d-made Gaussian each frame; ``shadows`` adds the cast shadows."""
         self.objects = objects
+        self.light = light
+        self.shadows = shadows and light is not None
+        self.horizon = np.asarray(horizon, dtype=float)
         self.bg = B.splat_dataset(
             *(comp[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
             sh=comp["sh"].values if "sh" in comp else None,
+        )
+        n_bg = self.bg.sizes["gaussian"]
+        look = B.with_look(self.bg, *(comp[k].values if k in comp else None for k in B.LOOK))
+        self.bg_normal = look["normal"].values * look["shaded"].values[:, None]
+        self.bg_ao, self.bg_fog = look["ao"].values, look["fog"].values
+        self.bg_owner = (
+            comp["gaussian_owner"].values if "gaussian_owner" in comp else np.full(n_bg, -1)
         )
         self.S = comp["similarity_scale"].values
         self.P = comp["similarity_translation"].values
@@ -54,6 +76,13 @@ class FrameBuilder:
         self.g = {k: lift[k].values for k in ("scale", "rotation", "opacity", "color")}
         self.g_sh = lift["sh"].values if "sh" in lift else None
         self.g_obj = lift["gaussian_object"].values
+        n_g = len(self.g_pos)
+        self.g_normal = (
+            (lift["normal"].values * lift["shaded"].values[:, None])
+            if "normal" in lift
+            else np.zeros((n_g, 3))
+        )
+        self.g_ao = lift["ao"].values if "ao" in lift else np.ones(n_g)
         self.has_particles = "position" in sim
         if self.has_particles:
             self.x = sim["position"]  # lazy: one frame at a time
@@ -68,6 +97,18 @@ class FrameBuilder:
             self.color_of = lift["object_color"].values
             self.lift_index = sim["particle_lift_index"].values
             self.q0 = sim["initial_orientation"].values
+            n_p = len(self.pg_obj)
+            self.pg_normal = (lift["particle_normal"].values * lift["particle_shaded"].values[:, None]
+                              if "particle_normal" in lift else np.zeros((n_p, 3)))  # fmt: skip
+        # The static objects' shadows never change: cast them once.
+        self.bg_vis = np.ones(n_bg)
+        if self.shadows:
+            lit = np.linalg.norm(self.bg_normal, axis=1) > 0
+            for j in np.unique(self.bg_owner[self.bg_owner >= 0]):
+                occ = self.bg_owner == j
+                recv = np.flatnonzero(lit & ~occ)
+                self.bg_vis[recv] *= 1.0 - self._coverage(self.bg, self.bg["position"].values[recv],
+                                                          np.flatnonzero(occ))  # fmt: skip
         self._bg_M: np.ndarray | None = None
 
     def scaled_rotations(self, ds: xr.Dataset) -> np.ndarray:
@@ -87,28 +128,86 @@ class FrameBuilder:
 
     def body(self, t: int, j: int) -> xr.Dataset:
         """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
-        (x_m - com_m), SH rotated with the body (transform_splats)."""
+        (x_m - com_m), SH rotated with the body (transform_splats), world normals R(q_t) n_m
+        (so the light stays fixed in the world while the body turns)."""
         from cp4d_graph.splats import transform_splats
 
         sel = np.flatnonzero(self.g_obj == j)
         local = B.splat_dataset(self.g_pos[sel] - self.com_m[j], *(self.g[k][sel] for k in ("scale", "rotation",
                                 "opacity", "color")), sh=None if self.g_sh is None else self.g_sh[sel])  # fmt: skip
-        return transform_splats(local, R=self.quat[t, j], t=self.com[t, j])
+        ds = transform_splats(local, R=self.quat[t, j], t=self.com[t, j])
+        R = rotation_matrix(self.quat[t, j])
+        return B.with_look(ds, self.g_normal[sel] @ R.T, self.g_ao[sel], np.ones(len(sel), bool))
 
     def frame(self, t: int) -> xr.Dataset:
-        parts = [self.bg]
+        """The world Gaussians of frame t, lit by the scene light (when one is given)."""
+        parts = [B.with_look(self.bg, self.bg_normal, self.bg_ao, None, self.bg_fog)]
+        owner = [self.bg_owner]
         for j in range(len(self.objects)):
             if self.solver[j] != "rigid":
                 continue
             parts.append(self._similar(j, self.body(t, j)))
+            owner.append(np.full(parts[-1].sizes["gaussian"], 100_000 + j))
         if self.has_particles:
-            parts += self._particles(t)
-        return B.concat(parts)
+            for j, ds in self._particles(t):
+                parts.append(ds)
+                owner.append(np.full(ds.sizes["gaussian"], 200_000 + j))
+        ds = B.concat(parts)
+        if self.light is None:
+            return B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
+                                   sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        return self._lit(ds, np.concatenate(owner))
 
-    def _particles(self, t: int) -> list[xr.Dataset]:
+    def _coverage(self, ds: xr.Dataset, points: np.ndarray, occ: np.ndarray) -> np.ndarray:
+        """Sun coverage at ``points`` by the Gaussians ``occ`` of ``ds``."""
+        from solvers.splats.shading import shadow_coverage
+
+        return shadow_coverage(*(ds[k].values[occ] for k in ("position", "scale", "rotation", "opacity")),
+                               points, self.light["direction"], SHADOW_RES)  # fmt: skip
+
+    def _lit(self, ds: xr.Dataset, owner: np.ndarray) -> xr.Dataset:
+        """Shade every Gaussian with a normal (``shade``): the moving objects cast their
+        shadows on the static background (plus the static objects' own, cast once), on
+        each other and on themselves; the far ground fades to the horizon colour."""
+        from solvers.splats.shading import shade
+
+        L = self.light
+        n = ds["normal"].values
+        vis = np.ones(ds.sizes["gaussian"])
+        n_bg = len(self.bg_owner)
+        vis[:n_bg] = self.bg_vis
+        if self.shadows:
+            lit = np.linalg.norm(n, axis=1) > 0
+            pos = ds["position"].values
+            # One map of all moving objects (rigid 100_000 + j, particles 200_000 + j): they
+            # shadow G_b, each other and themselves (the depth bias keeps a lit face lit).
+            occ = np.flatnonzero(owner >= 100_000)
+            recv = np.flatnonzero(lit)
+            if len(occ):
+                vis[recv] *= 1.0 - self._coverage(ds, pos[recv], occ)
+        col = shade(
+            ds["color"].values, n, L["direction"], L["color"], L["ambient"], vis, ds["ao"].values
+        )
+        f = ds["fog"].values[:, None]
+        col = (1.0 - f) * col + f * self.horizon[None, :]
+        out = B.splat_dataset(*(ds[k].values for k in ("position", "scale", "rotation", "opacity")), col,
+                              sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        # Opaque surface Gaussians of rigid and static objects: the side facing away from a
+        # camera is hidden by the near side, but sorting splats by their centres lets a
+        # dark back face poke through a thin wall; ``_render_view`` culls them per camera.
+        surface = (owner >= 0) & (owner < 200_000) & (ds["opacity"].values >= 0.5)
+        return out.assign(cull_normal=(("gaussian", "xyz"), n * surface[:, None]))
+
+    def _particles(self, t: int) -> list[tuple[int, xr.Dataset]]:
+        """(object, world Gaussians with their look) of every MPM and PBD object at frame t.
+
+        MPM normals follow the deformation, n = F^-T R(q0) n0 (normalised): the normal of a
+        deformed material plane.  Fluids get the anisotropic surface of ``fluid_surface``
+        and the Beer-Lambert tint of their depth below the free surface."""
         from cp4d_graph.splats import deform_splats
-        from cp4d_graph.splats.model import quat_multiply
+        from cp4d_graph.splats.model import quat_multiply, rotmat_to_quat
         from solvers.splats.sh import rotate_sh
+        from solvers.splats.shading import absorbed_color, deformed_normals, fluid_surface
 
         x = self.x.isel(time=t).values.astype(np.float64)
         F = self.F.isel(time=t).values.astype(np.float64) if self.F is not None else None
@@ -145,19 +244,49 @@ class FrameBuilder:
                 # deform_splats then applies F's polar rotation.
                 sh = np.concatenate([rotate_sh(self.pg_sh[from_lift], rotation_matrix(self.q0[j])),
                                      np.zeros((n_born,) + self.pg_sh.shape[1:])]).astype(self.pg_sh.dtype)  # fmt: skip
+            R0 = rotation_matrix(self.q0[j])
+            normal = np.concatenate([self.pg_normal[from_lift] @ R0.T, np.zeros((n_born, 3))])
+            if self.solver[j] == "pbd":
+                sig, axes, normal, depth = fluid_surface(pos, spacing)
+                scale, rot = sig, rotmat_to_quat(axes)
+                col = absorbed_color(self.color_of[j], depth)
             ds = B.splat_dataset(pos, scale, rot, op, col, sh=sh)
             if self.solver[j] == "mpm" and F is not None:
-                ds = deform_splats(ds, F[live[order]], pos)
-            out.append(self._similar(j, ds))
+                Fl = F[live[order]]
+                ds = deform_splats(ds, Fl, pos)
+                normal = deformed_normals(Fl, normal)  # n ∝ F^-T n0
+            shaded = np.linalg.norm(normal, axis=1) > 0
+            out.append((j, B.with_look(self._similar(j, ds), normal, None, shaded)))
         return out
 
     def _similar(self, j: int, ds: xr.Dataset) -> xr.Dataset:
         """Object j's similarity x -> S (x - c0) + c0 + P (a uniform scale and a translation
         leave view directions, hence SH, unchanged)."""
         S, P, c0 = self.S[j], self.P[j], self.c0[j]
-        return B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
-                               ds["rotation"].values, ds["opacity"].values, ds["color"].values,
-                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        out = B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
+                              ds["rotation"].values, ds["opacity"].values, ds["color"].values,
+                              sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
+        if "normal" in ds:
+            out = B.with_look(out, *(ds[k].values for k in B.LOOK))
+        return out
+
+
+def scene_light(light: dict | bool | None, plan_light: dict | None = None) -> dict | None:
+    """The light render uses: the plan's ``background.lighting`` (text pipeline) when
+    present, else the scene file's ``light``, else ``schema.Light()``; direction normalised.
+    None (the scene's ``light: false``): the stored colours, unlit."""
+    from dataclasses import asdict
+
+    from cp4d_graph.scene.schema import Light
+    from solvers.splats.shading import unit
+
+    default = asdict(Light())
+    if light is False and plan_light is None:
+        return None
+    src = plan_light if plan_light is not None else light if isinstance(light, dict) else default
+    out = {**default, **{k: v for k, v in src.items() if v is not None}}
+    return {"direction": unit(out["direction"]).tolist(), "color": [float(c) for c in out["color"]],
+            "ambient": float(out["ambient"])}  # fmt: skip
 
 
 def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
@@ -186,6 +315,16 @@ def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):
     return cam, views
 
 
+def facing(ds: xr.Dataset, eye: np.ndarray) -> np.ndarray:
+    """Indices of the Gaussians a camera at ``eye`` can see the front of: all but opaque
+    surface Gaussians whose ``cull_normal`` points away from it (a margin keeps the
+    silhouette's discs)."""
+    n = ds["cull_normal"].values
+    to_eye = eye[None, :] - ds["position"].values
+    d = np.einsum("ij,ij->i", n, to_eye) / np.maximum(np.linalg.norm(to_eye, axis=1), 1e-12)
+    return np.flatnonzero(d > -0.2)
+
+
 def _render_view(
     builder,
     cams,
@@ -212,6 +351,9 @@ def _render_view(
             ds = builder.frame(f)
             cache[f] = (ds, builder.scaled_rotations(ds))
         ds, M = cache[f]
+        if "cull_normal" in ds:
+            idx = facing(ds, cam.position)
+            ds, M = ds.isel(gaussian=idx), M[idx]
         r = render(ds, cam, background=bgcolor, allow_empty=True, validate=False, M=M)
         rgb.append(np.clip(np.round(r.rgb * 255.0), 0, 255).astype(np.uint8))
         alpha.append(r.alpha.astype(np.float32))
@@ -229,20 +371,25 @@ def _render_view(
         "render": "settings.render",
         "time": "time",
         "sky": "background.sky",
+        "light": param("light", default=None),
+        "plan_light": param("plan.background.lighting", default=None),
     },
     inputs={"lift": "lift", "simulate": "simulate", "compose": "compose"},
 )
-def render_node(ctx, lift, simulate, compose, *, objects, cameras, outputs, render, time, sky):
+def render_node(
+    ctx, lift, simulate, compose, *, objects, cameras, outputs, render, time, sky, light, plan_light
+):
     """Reference and orbit videos with depth and alpha (see module docstring)."""
     import xarray as xr
 
     from cp4d_graph.splats import write_video
 
-    builder = FrameBuilder(lift, simulate, compose, objects)
+    bgcolor = tuple(sky["horizon"]) if sky else (1.0, 1.0, 1.0)
+    builder = FrameBuilder(lift, simulate, compose, objects, scene_light(light, plan_light),
+                           horizon=bgcolor)  # fmt: skip
     T = simulate.sizes["time"]
     stride = int(render["frame_stride"])
     ref_frames = list(range(0, T, stride))
-    bgcolor = tuple(sky["horizon"]) if sky else (1.0, 1.0, 1.0)
     cam, orbit_cams = cameras_for(cameras, render, compose)
     data = {}
     files = []

@@ -242,7 +242,7 @@ def _show(v: Any) -> str:
 
 _TOP = (
     "name", "description", "duration", "fps", "gravity", "preset", "seed", "ground",
-    "background", "objects", "cameras", "outputs", "settings", "refine",
+    "background", "objects", "cameras", "outputs", "settings", "refine", "light",
 )  # fmt: skip
 _GUIDANCE = ("none", "video-match", "sds-video")
 _DGAMMA = ("none", "geometric", "sds")
@@ -824,6 +824,11 @@ def scene_from_marked(
                 ply_stride=c.number(od, "ply_stride", op, 1, integer=True, ge=1) or 1,
                 video=c.choice(od, "video", op, ("mp4", "gif"), "mp4") or "mp4",
             )
+    light: S.Light | None = S.Light()
+    if top.get("light") is False:
+        light = None  # render the stored colours unlit
+    elif top.get("light") is not None:
+        light = _light(c, top["light"], ("light",)) or S.Light()
     overrides = _settings(c, top["settings"], ("settings",)) if "settings" in top else {}
     refine = None
     if top.get("refine") is not None and all(o is not None for o in objects):
@@ -863,7 +868,32 @@ def scene_from_marked(
         file=None if marked.file == "<string>" else marked.file,
         description=description,
         refine=refine,
+        light=light,
     )
+
+
+def _light(c: _Checker, v: Any, path: tuple) -> S.Light | None:
+    """``light: {direction, color, ambient}`` (defaults: ``schema.Light``) or ``false``."""
+    if v is True:
+        return S.Light()
+    if not isinstance(v, dict):
+        c.error(path, f"must be a mapping {{direction, color, ambient}} or false (got {_show(v)})")
+        return None
+    d = c.mapping(v, path, ("direction", "color", "ambient"))
+    if d is None:
+        return None
+    direction = c.vector(d, "direction", path, 3, S.Light.direction)
+    if direction is not None and math.sqrt(sum(x * x for x in direction)) < 1e-9:
+        c.error(path + ("direction",), "must not be zero (a vector towards the sun, y up)")
+        direction = None
+    elif direction is not None:
+        norm = math.sqrt(sum(x * x for x in direction))
+        direction = tuple(x / norm for x in direction)
+    color = c.vector(d, "color", path, 3, S.Light.color, lo=0.0, hi=4.0)
+    ambient = c.number(d, "ambient", path, S.Light.ambient, ge=0, le=4)
+    if direction is None or color is None or ambient is None:
+        return None
+    return S.Light(direction, color, ambient)
 
 
 def load_scene(

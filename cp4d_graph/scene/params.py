@@ -21,8 +21,9 @@ path                      content                                     read by
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
 ``settings.background``
-``cameras``, ``outputs``  views, resolution, PLY export               render
-``settings.render``
+``cameras``, ``outputs``  views, resolution, PLY export, the light     render
+``settings.render``,
+``light``
 ``seed``                  the scene's seed                            lift (sampling)
 ========================  ==========================================  ===================
 
@@ -141,6 +142,7 @@ def scene_params(scene: S.Scene, root: str | Path | None = None) -> dict[str, An
             "orbit": None if cams.orbit is None else asdict(cams.orbit),
         },
         "outputs": asdict(scene.outputs),
+        "light": False if scene.light is None else asdict(scene.light),
         "settings": scene.settings,
         "refine": _refine(scene),
         "preset": {"simulate": scene.preset.simulate, "render": scene.preset.render},
