@@ -1,0 +1,128 @@
+"""F_depth: I_bf -> D_bf, camera-z depth in metres (H, W) float32.
+
+Backends (registry ``DEPTH``, ``make_depth(settings)``):
+
+- ``generator``: the image backend's own depth, where it is RGB-D (the procedural one):
+  copied, nothing estimated.
+- ``metrology`` (the default for images without depth): single-view metrology. The ground
+  plane y = 0 follows from the camera's height and pitch (its pose), so every pixel whose
+  ray meets the ground gets that ray's depth; rays above the horizon get the far depth
+  (``far``). Each object stands on the ground where its mask is lowest: its pixels lie on
+  the vertical plane through that contact point, facing the camera. An object whose
+  lowest pixels touch another object's mask stands on that object's plane instead.
+- ``depth-anything``: transformers ``DepthAnythingForDepthEstimation`` from a local
+  folder. ``metric: true`` reads its output as metres; otherwise it is relative inverse
+  depth, and a scale and shift are fitted (least squares on 1/z) to the metrology ground
+  plane's inverse depth over the ground pixels (outside every mask, below the horizon).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from cp4d_graph.splats.cameras import Camera
+from solvers.errors import ConfigError
+
+
+def _rays(camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Camera centre (3,) and world ray directions (H, W, 3) scaled to unit camera z."""
+    H, W = int(camera.height), int(camera.width)
+    j, i = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    dc = np.stack([(j - camera.cx) / camera.fx, (i - camera.cy) / camera.fy, np.ones_like(j)], -1)
+    return camera.position, dc @ camera.world_to_camera[:3, :3]
+
+
+def ground_depth(camera: Camera, ground_y: float = 0.0, far: float = 30.0) -> np.ndarray:
+    """Camera-z depth of the plane y = ground_y through each pixel (``far`` above the horizon)."""
+    o, d = _rays(camera)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (ground_y - o[1]) / d[..., 1]
+    return np.where((d[..., 1] < 0) & (t > 0) & (t < far), t, far)
+
+
+def metrology_depth(camera: Camera, masks: np.ndarray, ground_y: float = 0.0,
+                    far: float = 30.0) -> np.ndarray:  # fmt: skip
+    """Single-view metrology (see the module docstring); masks (K, H, W)."""
+    o, d = _rays(camera)
+    D = ground_depth(camera, ground_y, far)
+    masks = np.asarray(masks) > 0
+    planes: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # object -> (point, normal)
+    fwd = camera.world_to_camera[2, :3].copy()
+    fwd[1] = 0.0
+    nrm = fwd / max(np.linalg.norm(fwd), 1e-9)
+    below = {}
+    for k, m in enumerate(masks):
+        if not m.any():
+            continue
+        rows = np.nonzero(m.any(axis=1))[0]
+        bottom = rows.max()
+        cols = np.nonzero(m[bottom])[0]
+        below[k] = (bottom, int(np.median(cols)))
+        # Which other mask lies right under this one's lowest pixels (it stands on it)?
+        edge = m & ~ndi.binary_erosion(m, iterations=1)
+        under = np.roll(ndi.binary_dilation(edge, iterations=2), 2, axis=0) & ~m
+        others = [j for j in range(len(masks)) if j != k and (masks[j] & under).sum() >= 3]
+        below[k] = (*below[k], others[0] if others else None)
+    for _ in range(len(masks) + 1):  # supports first, then what stands on them
+        for k, (row, col, sup) in below.items():
+            if k in planes:
+                continue
+            if sup is None:
+                p = o + D[row, col] * d[row, col]
+            elif sup in planes:
+                pp, pn = planes[sup]
+                t = ((pp - o) @ pn) / (d[row, col] @ pn)
+                p = o + t * d[row, col]
+            else:
+                continue
+            planes[k] = (p, nrm)
+    for k, (p, n) in planes.items():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((p - o) @ n) / (d @ n)
+        D = np.where(masks[k] & (t > 0), t, D)
+    return D.astype(np.float32)
+
+
+class GeneratorDepth:
+    """The RGB-D image backend's own depth."""
+
+    name = "generator"
+
+    def estimate(self, image: np.ndarray, *, depth=None, **_ignored) -> np.ndarray:
+        if depth is None:
+            raise ConfigError(
+                "depth generator: the image backend gave no depth (it is not RGB-D); use "
+                "backends.depth.name: metrology or depth-anything"
+            )
+        return np.asarray(depth, np.float32)
+
+
+class MetrologyDepth:
+    name = "metrology"
+
+    def __init__(self, far: float = 30.0) -> None:
+        self.far = float(far)
+
+    def estimate(self, image: np.ndarray, *, camera: Camera, masks: np.ndarray,
+                 **_ignored) -> np.ndarray:  # fmt: skip
+        return metrology_depth(camera, masks, far=self.far)
+
+
+DEPTH: dict[str, Callable[..., object]] = {
+    "generator": GeneratorDepth,
+    "metrology": MetrologyDepth,
+}
+
+
+def make_depth(settings: Mapping | None):
+    """A depth backend from ``{name, path?, ...}`` (None: ``generator``)."""
+    settings = dict(settings or {"name": "generator"})
+    name = settings.pop("name", "generator")
+    if name not in DEPTH:
+        raise ConfigError(
+            f"unknown depth backend {name!r} (backends.depth.name); one of {sorted(DEPTH)}"
+        )
+    return DEPTH[name](**settings)

@@ -1,0 +1,257 @@
+"""F_edit: (I_b, the foreground sub-prompt T_f) -> the composite I_bf.
+
+Backends (registry ``EDIT``, ``make_edit(settings)``):
+
+- ``procedural`` (the offline default; not a diffusion model): the plan's objects are built
+  from the template library (``solvers/templates.py``), shaped (``dims_m`` or ``size_m``
+  with the template's proportions) and coloured (``color``) from the plan, laid out on the
+  ground in plan order from left to right (an ``onto``/``into`` relation or ``rest_on``
+  another object stacks it on that object), turned by a seeded yaw, shaded (Lambertian +
+  ambient from the template's smooth normals, under the plan's light) and rendered as
+  surface Gaussians with the project's Numba rasterizer over I_b. It returns I_bf, D_bf,
+  and the ground-truth record (masks, depth, poses, surface samples) for metrics only.
+- ``qwen-image-edit``: diffusers ``QwenImageEditPipeline`` from a local folder.
+- ``instruct-pix2pix``: diffusers ``StableDiffusionInstructPix2PixPipeline`` from a local folder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from backends.t2i import _horizontal_frame, shade
+from cp4d_graph.splats.cameras import Camera
+from solvers.errors import ConfigError
+from solvers.templates import sample_template, template_dims
+
+# Templates whose look does not change under a turn about y: no yaw is drawn for them.
+ROUND = {"sphere", "cylinder", "capsule", "cone", "torus", "bottle", "bowl"}
+STACKING = ("onto", "into")
+
+
+@dataclass
+class EditResult:
+    """I_bf (H, W, 3) float32; depth (H, W) float32 or None; truth: the generator's record."""
+
+    rgb: np.ndarray
+    depth: np.ndarray | None = None
+    truth: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Placed:
+    """One object of the procedural composite, in the world frame (y up, ground y = 0)."""
+
+    name: str
+    template: str
+    dims: np.ndarray  # extents (x, y, z) in the object's frame, m
+    color: np.ndarray
+    position: np.ndarray  # bounding-box centre, m
+    yaw: float  # rad about +y
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _support(name: str, obj: Mapping) -> str | None:
+    rel = obj.get("relation") or {}
+    if rel.get("type") in STACKING and rel.get("target"):
+        return str(rel["target"])
+    rest = (obj.get("motion") or {}).get("rest_on")
+    return None if rest in (None, "ground") else str(rest)
+
+
+def layout(objects: Mapping, camera: Camera, target, seed: int) -> list[Placed]:
+    """Where the procedural generator puts the plan's objects (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    f, r = _horizontal_frame(camera, target)
+    target = np.asarray(target, dtype=np.float64)
+    shaped = {}
+    for name, obj in objects.items():
+        tpl = str(obj.get("template", "sphere"))
+        dims = template_dims(tpl, obj.get("size_m"), obj.get("dims_m"))
+        yaw = 0.0 if tpl in ROUND else float(rng.uniform(-0.6, 0.6))
+        col = np.asarray(obj.get("color", (0.7, 0.7, 0.7)), dtype=np.float64)
+        if col.shape != (3,) or not ((col >= 0) & (col <= 1)).all():
+            raise ConfigError(f"plan.objects.{name}.color must be 3 numbers in [0, 1], got {col}")
+        shaped[name] = (tpl, dims, yaw, col)
+    for name, obj in objects.items():
+        sup = _support(name, obj)
+        if sup is not None and sup not in objects:
+            raise ConfigError(
+                f"plan.objects.{name}: it rests on {sup!r}, which is not one of the plan's "
+                f"objects ({', '.join(objects)})"
+            )
+    base = [n for n in objects if _support(n, objects[n]) is None]
+    if not base:
+        raise ConfigError("plan.objects: every object rests on another; one must be on the ground")
+    widths = [float(np.max(shaped[n][1][[0, 2]])) for n in base]
+    gap = 0.3 * max(widths)
+    total = sum(widths) + gap * (len(base) - 1)
+    placed: dict[str, Placed] = {}
+    s = -0.5 * total
+    for n, w in zip(base, widths):
+        tpl, dims, yaw, col = shaped[n]
+        centre = target + (s + 0.5 * w) * r
+        centre[1] = 0.5 * dims[1]
+        placed[n] = Placed(n, tpl, dims, col, centre, yaw)
+        s += w + gap
+    pending = [n for n in objects if n not in placed]
+    for _ in range(len(pending)):  # stacked objects, each on its (already placed) support
+        for n in list(pending):
+            sup = _support(n, objects[n])
+            if sup in placed:
+                tpl, dims, yaw, col = shaped[n]
+                below = placed[sup]
+                c = below.position.copy()
+                c[1] = below.position[1] + 0.5 * below.dims[1] + 0.5 * dims[1]
+                placed[n] = Placed(n, tpl, dims, col, c, yaw)
+                pending.remove(n)
+    if pending:
+        raise ConfigError(f"plan.objects: a cycle of supports among {pending}")
+    return [placed[n] for n in objects]
+
+
+def object_splats(p: Placed, camera: Camera, background: Mapping, seed: int):
+    """Shaded surface Gaussians of one placed object (discs about 0.5 px across at its
+    distance, so edges are crisp) and its canonical surface samples (for metrics)."""
+    from cp4d_graph.splats.mesh import _frames_from_normals
+    from cp4d_graph.splats.model import make_splats, rotmat_to_quat
+
+    z = float(camera.project(p.position[None])[1][0])
+    px = max(z, 1e-3) / camera.fy
+    area = 2.0 * float(np.sum(p.dims * np.roll(p.dims, 1)))  # box area: a size, not exact
+    n = int(np.clip(1.44 * area / px**2, 800, 60_000))
+    pts, nrm, true_area = sample_template(p.template, p.dims, n, seed)
+    R = _rot_y(p.yaw)
+    wp = pts @ R.T + p.position
+    wn = nrm @ R.T
+    col = shade(np.broadcast_to(p.color, wp.shape), wn, background)
+    s = 0.6 * np.sqrt(true_area / len(pts))
+    scale = np.tile([s, s, 0.1 * s], (len(pts), 1))
+    q = rotmat_to_quat(_frames_from_normals(wn))
+    ds = make_splats(wp, scale, q, np.full(len(pts), 0.99), col, name=p.name)
+    return ds, pts
+
+
+class ProceduralEdit:
+    """The offline RGB-D default: the plan's objects from templates, rendered over I_b."""
+
+    name = "procedural"
+    rgbd = True
+
+    def __init__(self, truth_points: int = 2048) -> None:
+        self.truth_points = int(truth_points)
+
+    def edit(
+        self,
+        image: np.ndarray,
+        prompt: str = "",
+        *,
+        depth: np.ndarray,
+        camera: Camera,
+        objects: Mapping,
+        background: Mapping,
+        target,
+        seed: int = 0,
+    ) -> EditResult:
+        from cp4d_graph.splats.model import concat_splats
+        from cp4d_graph.splats.render import render
+
+        if depth is None:
+            raise ConfigError(
+                "edit procedural: needs the RGB-D background (D_b); use t2i procedural"
+            )
+        placed = layout(objects, camera, target, seed)
+        parts, samples = [], []
+        for i, p in enumerate(placed):
+            ds, pts = object_splats(p, camera, background, seed + 1 + i)
+            parts.append(ds)
+            samples.append(pts)
+        H, W = image.shape[:2]
+        full = render(concat_splats(parts), camera, np.asarray(image, np.float64))
+        alphas, depths = [], []
+        for ds in parts:
+            r = render(ds, camera, allow_empty=True)
+            alphas.append(r.alpha)
+            depths.append(np.where(r.alpha > 0.5, r.depth, np.inf))
+        dstack = np.stack(depths)
+        front = np.argmin(dstack, axis=0)
+        covered = np.isfinite(dstack.min(axis=0))
+        masks = np.stack([(front == i) & covered for i in range(len(parts))]).astype(np.uint8)
+        d_bf = np.where(full.alpha > 0.5, full.depth, depth).astype(np.float32)
+        rng = np.random.default_rng(seed)
+        pts_out = np.stack([s[rng.choice(len(s), self.truth_points, replace=len(s) <
+                                         self.truth_points)] for s in samples])  # fmt: skip
+        truth = {
+            "names": [p.name for p in placed],
+            "masks": masks,
+            "depth": d_bf,
+            "alpha": np.stack(alphas).astype(np.float32),
+            "templates": [p.template for p in placed],
+            "position": np.stack([p.position for p in placed]),
+            "yaw": np.array([p.yaw for p in placed]),
+            "dims": np.stack([p.dims for p in placed]),
+            "surface": pts_out,
+        }
+        return EditResult(np.clip(full.rgb, 0, 1).astype(np.float32), d_bf, truth)
+
+
+class DiffusersEdit:
+    """A diffusers image-edit pipeline loaded from a local directory (no download)."""
+
+    rgbd = False
+
+    def __init__(self, pipeline_class: str, path, name: str, steps: int = 30,
+                 guidance_scale: float = 4.0, image_guidance_scale: float = 1.5,
+                 dtype: str = "float32", device: str = "cpu") -> None:  # fmt: skip
+        from backends.t2i import DiffusersT2I
+
+        self._loader = DiffusersT2I(pipeline_class, path, name, steps, guidance_scale, dtype,
+                                    device)  # fmt: skip
+        self.pipe, self.name = self._loader.pipe, name
+        self.image_guidance_scale = float(image_guidance_scale)
+
+    def edit(self, image: np.ndarray, prompt: str = "", *, seed: int = 0, **_ignored) -> EditResult:
+        from PIL import Image
+
+        H, W = image.shape[:2]
+        pil = Image.fromarray((np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8))
+        kw = self._loader._guidance()
+        if "Pix2Pix" in type(self.pipe).__name__:
+            kw["image_guidance_scale"] = self.image_guidance_scale
+        else:
+            kw.update(width=W, height=H)
+        out = self.pipe(image=pil, prompt=prompt, num_inference_steps=self._loader.steps,
+                        generator=self._loader._generator(seed), output_type="np", **kw)  # fmt: skip
+        rgb = np.asarray(out.images[0], dtype=np.float32)
+        if rgb.shape[:2] != (H, W):  # a pipeline that rounds sizes: back to I_b's grid
+            rgb = np.asarray(Image.fromarray((rgb * 255).astype(np.uint8)).resize((W, H)),
+                             np.float32) / 255.0  # fmt: skip
+        return EditResult(np.clip(rgb, 0.0, 1.0))
+
+
+EDIT: dict[str, Callable[..., object]] = {
+    "procedural": ProceduralEdit,
+    "qwen-image-edit": lambda path=None, **kw: DiffusersEdit(
+        "QwenImageEditPipeline", path, "qwen-image-edit", **kw
+    ),
+    "instruct-pix2pix": lambda path=None, **kw: DiffusersEdit(
+        "StableDiffusionInstructPix2PixPipeline", path, "instruct-pix2pix", **kw
+    ),
+}
+
+
+def make_edit(settings: Mapping | None):
+    """An edit backend from its settings ``{name, path?, ...}`` (None: the procedural default)."""
+    settings = dict(settings or {"name": "procedural"})
+    name = settings.pop("name", "procedural")
+    if name not in EDIT:
+        raise ConfigError(
+            f"unknown edit backend {name!r} (backends.edit.name); one of {sorted(EDIT)}"
+        )
+    return EDIT[name](**settings)

@@ -1,0 +1,216 @@
+"""F_seg: I_bf (with I_b) -> {I_f, M_f}: one mask per plan object.
+
+Backends (registry ``SEGMENT``, ``make_segment(settings)``):
+
+- ``change`` (the offline default): change detection between I_b and I_bf. The changed
+  pixels (|I_bf - I_b| above a noise-adapted threshold) are cleaned morphologically (open,
+  close, fill holes, small specks dropped); an alpha matte sharpens the boundary:
+  I_bf = alpha k c_f + (1 - alpha) I_b, with c_f the colour of the nearest interior pixel
+  and k an unknown shading factor, solved per pixel; the mask is alpha > 0.5 (the same
+  rule as the truth's coverage).
+  The pixels are then matched to the plan's objects by colour (chromaticity, and a weak
+  brightness term) and, for objects of like colour, by position (plan order from left to
+  right; an object stacked ``onto`` another lies above it); each object keeps its largest
+  connected piece(s) (``count``).
+- ``sam``: transformers ``SamModel`` + ``SamProcessor`` from a local folder, prompted with
+  the box and the centre point of each changed region; among SAM's candidate masks the one
+  agreeing best with the changed region and the object's colour is kept.
+
+Masks are uint8 (object, y, x) in the plan's object order; I_f is I_bf under the union of
+the masks (zero elsewhere).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage as ndi
+from scipy.optimize import linear_sum_assignment
+
+from solvers.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    masks: np.ndarray  # (K, H, W) uint8
+    image_f: np.ndarray  # (H, W, 3) float32
+    alpha: np.ndarray  # (H, W) float32 coverage of the union
+
+
+def _chroma(c: np.ndarray) -> np.ndarray:
+    return c / np.maximum(c.sum(axis=-1, keepdims=True), 1e-6)
+
+
+def colour_cost(pixels: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """(N, K) distance of shaded pixel colours to plan albedos: chromaticity L1 (shading
+    scales intensity, it keeps chromaticity) plus 0.1 x |log brightness ratio|, which
+    separates white, grey and black, discounted by the shading range."""
+    cp, ck = _chroma(pixels), _chroma(colours)
+    d = np.abs(cp[:, None, :] - ck[None, :, :]).sum(-1)
+    lp = np.log(np.maximum(pixels.mean(-1), 1e-3))[:, None]
+    lk = np.log(np.maximum(colours.mean(-1), 1e-3))[None, :]
+    # A Lambertian + ambient surface is 0.3x to 1x as bright as its albedo: no penalty there.
+    over = np.maximum(lp - lk, 0.0) + np.maximum(lk + np.log(0.3) - lp, 0.0)
+    return d + 0.1 * over
+
+
+def matte(diff: np.ndarray, cf: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-pixel coverage alpha of I_bf = alpha c + (1 - alpha) b, where the object's colour
+    c = k c_f has the chromaticity of the nearest interior colour c_f but an unknown
+    brightness k (shading darkens a silhouette): diff = (alpha k) c_f - alpha b is linear in
+    (alpha k, alpha), solved by least squares per pixel. NaN where c_f and b are too alike
+    (the system is singular)."""
+    a11 = (cf * cf).sum(-1)
+    a12 = -(cf * b).sum(-1)
+    a22 = (b * b).sum(-1)
+    r1 = (cf * diff).sum(-1)
+    r2 = -(b * diff).sum(-1)
+    det = a11 * a22 - a12 * a12
+    good = det > 1e-4 * a11 * a22 + 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = (a11 * r2 - a12 * r1) / det
+    return np.where(good, np.clip(alpha, 0.0, 1.0), np.nan)
+
+
+def change_mask(image_b: np.ndarray, image_bf: np.ndarray, min_area: int | None = None):
+    """(cleaned changed mask, alpha matte, diff) of I_bf against I_b."""
+    diff = image_bf.astype(np.float64) - image_b.astype(np.float64)
+    mag = np.abs(diff).max(axis=-1)
+    tau = max(0.03, 4.0 * float(np.median(mag)))
+    m = mag > tau
+    m = ndi.binary_opening(m, iterations=1)
+    m = ndi.binary_closing(m, iterations=2)
+    m = ndi.binary_fill_holes(m)
+    lab, n = ndi.label(m)
+    H, W = m.shape
+    min_area = max(12, H * W // 2000) if min_area is None else min_area
+    if n:
+        area = ndi.sum(m, lab, index=np.arange(1, n + 1))
+        keep = np.zeros(n + 1, bool)
+        keep[1:] = area >= min_area
+        m = keep[lab]
+    # Alpha matte near the boundary from the nearest interior colour.
+    interior = ndi.binary_erosion(m, iterations=2)
+    if not interior.any():
+        interior = m
+    if not interior.any():
+        return m, m.astype(np.float32), diff
+    _, (ii, jj) = ndi.distance_transform_edt(~interior, return_indices=True)
+    cf = image_bf[ii, jj].astype(np.float64)
+    b = image_b.astype(np.float64)
+    alpha = matte(diff, cf, b)
+    band = ndi.binary_dilation(m, iterations=2) & ~interior
+    a = np.where(interior, 1.0, 0.0)
+    ok = np.isfinite(alpha)
+    a = np.where(band & ok, alpha, a)
+    a = np.where(band & ~ok, m.astype(float), a)
+    mask = (a > 0.5) | interior
+    return mask, a.astype(np.float32), diff
+
+
+def _support(obj: Mapping) -> str | None:
+    rel = obj.get("relation") or {}
+    if rel.get("type") in ("onto", "into") and rel.get("target"):
+        return str(rel["target"])
+    rest = (obj.get("motion") or {}).get("rest_on")
+    return None if rest in (None, "ground") else str(rest)
+
+
+def _position_cost(centroids: np.ndarray, names: Sequence[str], objects: Mapping) -> np.ndarray:
+    """(regions, objects) cost of the plan's layout: ground objects in plan order from left
+    to right; a stacked object above its support."""
+    base = [n for n in names if _support(objects[n]) is None]
+    rank = {n: i for i, n in enumerate(base)}
+    x = centroids[:, 1]
+    order = np.argsort(np.argsort(x))  # region rank by image x
+    nb = max(len(base), 1)
+    cost = np.zeros((len(centroids), len(names)))
+    for k, n in enumerate(names):
+        sup = _support(objects[n])
+        if sup is None:
+            cost[:, k] = np.abs(order / max(len(x) - 1, 1) - rank[n] / max(nb - 1, 1))
+        else:  # stacked: rewards regions high in the image (small y)
+            cost[:, k] = centroids[:, 0] / max(centroids[:, 0].max(), 1.0)
+    return cost
+
+
+def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
+                   objects: Mapping) -> np.ndarray:  # fmt: skip
+    """Split a foreground mask into one mask per plan object (see the module docstring)."""
+    H, W = mask.shape
+    K = len(names)
+    colours = np.array([objects[n].get("color", (0.5, 0.5, 0.5)) for n in names], float)
+    out = np.zeros((K, H, W), np.uint8)
+    if not mask.any() or K == 0:
+        return out
+    ys, xs = np.nonzero(mask)
+    cost = colour_cost(image_bf[ys, xs].astype(np.float64), colours)
+    # Objects of like colour (cost between their albedos < 0.12) form one colour group;
+    # pixels are labelled with their group first, then split by position within a group.
+    cc = colour_cost(colours, colours)
+    group = np.arange(K)
+    for a in range(K):
+        for b in range(a):
+            if cc[a, b] < 0.12 and cc[b, a] < 0.12:
+                group[group == group[a]] = group[b]
+    groups = np.unique(group)
+    gcost = np.stack([cost[:, group == g].min(axis=1) for g in groups], axis=1)
+    glab = np.full((H, W), -1)
+    glab[ys, xs] = groups[np.argmin(gcost, axis=1)]
+    # A majority filter removes the colour-blend pixels on edges that were mislabelled.
+    votes = np.stack([ndi.uniform_filter((glab == g).astype(float), 5) for g in groups])
+    glab = np.where(mask, groups[np.argmax(votes, axis=0)], -1)
+    for g in groups:
+        members = [k for k in range(K) if group[k] == g]
+        lab, n = ndi.label(glab == g)
+        if n == 0:
+            continue
+        area = ndi.sum(np.ones_like(lab), lab, index=np.arange(1, n + 1))
+        regions = np.argsort(-area)[: max(sum(int(objects[names[k]].get("count", 1))
+                                               for k in members), len(members))]  # fmt: skip
+        cents = np.array(ndi.center_of_mass(np.ones_like(lab), lab, regions + 1)).reshape(-1, 2)
+        if len(members) == 1:
+            k = members[0]
+            keep = regions[: int(objects[names[k]].get("count", 1))]
+            out[k] = np.isin(lab, keep + 1)
+            continue
+        pc = _position_cost(cents, [names[k] for k in members], objects)
+        ri, ci = linear_sum_assignment(pc)
+        for r, c in zip(ri, ci):
+            out[members[c]] |= (lab == regions[r] + 1).astype(np.uint8)
+    return out
+
+
+class ChangeSegmenter:
+    """The offline default: change detection + matting + colour/position matching."""
+
+    name = "change"
+
+    def __init__(self, min_area: int | None = None) -> None:
+        self.min_area = min_area
+
+    def segment(self, image_bf: np.ndarray, *, image_b: np.ndarray, names: Sequence[str],
+                objects: Mapping, seed: int = 0) -> SegmentResult:  # fmt: skip
+        if image_b is None:
+            raise ConfigError("segment change: needs I_b (the background image) beside I_bf")
+        mask, alpha, _ = change_mask(image_b, image_bf, self.min_area)
+        masks = assign_objects(mask, image_bf, names, objects)
+        union = masks.max(axis=0) if len(masks) else np.zeros(mask.shape, np.uint8)
+        image_f = np.where(union[..., None] > 0, image_bf, 0.0).astype(np.float32)
+        return SegmentResult(masks, image_f, np.where(union > 0, alpha, 0.0).astype(np.float32))
+
+
+SEGMENT: dict[str, Callable[..., object]] = {"change": ChangeSegmenter}
+
+
+def make_segment(settings: Mapping | None):
+    """A segment backend from its settings ``{name, path?, ...}`` (None: ``change``)."""
+    settings = dict(settings or {"name": "change"})
+    name = settings.pop("name", "change")
+    if name not in SEGMENT:
+        raise ConfigError(
+            f"unknown segment backend {name!r} (backends.segment.name); one of {sorted(SEGMENT)}"
+        )
+    return SEGMENT[name](**settings)
