@@ -21,7 +21,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 import numpy as np
-from scipy import ndimage as ndi
 
 from cp4d_graph.splats.cameras import Camera
 from solvers.errors import ConfigError
@@ -62,8 +61,13 @@ def metrology_depth(camera: Camera, masks: np.ndarray, ground_y: float = 0.0,
         cols = np.nonzero(m[bottom])[0]
         below[k] = (bottom, int(np.median(cols)))
         # Which other mask lies right under this one's lowest pixels (it stands on it)?
-        edge = m & ~ndi.binary_erosion(m, iterations=1)
-        under = np.roll(ndi.binary_dilation(edge, iterations=2), 2, axis=0) & ~m
+        # Its lower outline: mask pixels with no mask below them, in the lowest 20% of rows.
+        low = m & ~np.roll(m, -1, axis=0)
+        low[: bottom - max(1, int(0.2 * (bottom - rows.min()))), :] = False
+        under = np.zeros_like(m)
+        for dy in (1, 2, 3):
+            under |= np.roll(low, dy, axis=0)
+        under &= ~m
         others = [j for j in range(len(masks)) if j != k and (masks[j] & under).sum() >= 3]
         below[k] = (*below[k], others[0] if others else None)
     for _ in range(len(masks) + 1):  # supports first, then what stands on them

@@ -79,8 +79,8 @@ def change_mask(image_b: np.ndarray, image_bf: np.ndarray, min_area: int | None 
     diff = image_bf.astype(np.float64) - image_b.astype(np.float64)
     mag = np.abs(diff).max(axis=-1)
     tau = max(0.03, 4.0 * float(np.median(mag)))
-    m = mag > tau
-    m = ndi.binary_opening(m, iterations=1)
+    raw = mag > tau
+    m = ndi.binary_opening(raw, iterations=1)
     m = ndi.binary_closing(m, iterations=2)
     m = ndi.binary_fill_holes(m)
     lab, n = ndi.label(m)
@@ -92,7 +92,9 @@ def change_mask(image_b: np.ndarray, image_bf: np.ndarray, min_area: int | None 
         keep[1:] = area >= min_area
         m = keep[lab]
     # Alpha matte near the boundary from the nearest interior colour.
-    interior = ndi.binary_erosion(m, iterations=2)
+    # Interior: well inside the pixels that really changed (not the filled holes or the
+    # bridges the closing added between touching objects; the matte decides those).
+    interior = ndi.binary_erosion(m & raw, iterations=2)
     if not interior.any():
         interior = m
     if not interior.any():
@@ -176,11 +178,29 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
             keep = regions[: int(objects[names[k]].get("count", 1))]
             out[k] = np.isin(lab, keep + 1)
             continue
+        if len(regions) < len(members):  # like-coloured objects that touch: split
+            lab, regions = _split_by_position(lab, regions, len(members))
+            cents = np.array(ndi.center_of_mass(np.ones_like(lab), lab, regions + 1)).reshape(-1, 2)
         pc = _position_cost(cents, [names[k] for k in members], objects)
         ri, ci = linear_sum_assignment(pc)
         for r, c in zip(ri, ci):
             out[members[c]] |= (lab == regions[r] + 1).astype(np.uint8)
     return out
+
+
+def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int):
+    """Split the labelled regions into k by 2D k-means on pixel positions (seeded from
+    the x quantiles), for touching objects that colour cannot tell apart."""
+    sel = np.isin(lab, regions + 1)
+    ys, xs = np.nonzero(sel)
+    X = np.stack([ys, xs], 1).astype(np.float64)
+    c = np.stack([np.full(k, ys.mean()), np.quantile(xs, (np.arange(k) + 0.5) / k)], 1)
+    for _ in range(20):
+        a = np.argmin(((X[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
+        c = np.stack([X[a == j].mean(0) if (a == j).any() else c[j] for j in range(k)])
+    out = np.zeros_like(lab)
+    out[ys, xs] = a + 1
+    return out, np.arange(k)
 
 
 class ChangeSegmenter:

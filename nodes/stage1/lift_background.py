@@ -6,7 +6,7 @@ Physics frame: the reference camera's world frame turned by the smallest rotatio
 takes the fitted ground normal onto +y, and shifted so that the ground is y =
 ``ground_height``. With the procedural RGB-D generator that rotation is the identity up
 to the fit's error. Colours: after the geometry is fixed, the reference render is linear
-in the Gaussians' colours, so a few Jacobi steps c <- c + (I_b - render(c)) undo the
+in the Gaussians' colours, so damped Jacobi steps c <- c + 0.6 (I_b - render(c)) undo the
 rasterizer's blur at the reference view (sharper re-render, same Gaussians).
 """
 
@@ -23,6 +23,7 @@ from solvers.errors import ConfigError
 from solvers.lifting import align_up, pixel_gaussians, ransac_plane, rotmat_to_quat
 
 SOURCE_PIXEL, SOURCE_GROUND, SOURCE_SKY, SOURCE_PLY = 0, 1, 2, 3
+BACKING, BACKING_SCALE = 0.12, 2.5
 
 
 def render_rgb(ds, camera: Camera, background=(0.0, 0.0, 0.0)):
@@ -82,7 +83,8 @@ def extend_ground(cam: Camera, D: np.ndarray, colours: np.ndarray, ground_height
                   radius: float, rng: np.random.Generator) -> dict:  # fmt: skip
     """Flat Gaussians on the ground plane out to ``radius`` around the camera's foot, on a
     polar grid whose spacing grows with distance, where the reference view does not
-    already see ground; coloured like the lifted ground (its mean mixed with random
+    already see ground (splats are depth-sorted by centre, so a large disc under the
+    lifted pixels would cover them); coloured like the lifted ground (its mean mixed with random
     lifted ground colours, so it keeps the texture's variance)."""
     c = cam.position
     r0, rings, pos, size = 0.05, [], [], []
@@ -91,9 +93,9 @@ def extend_ground(cam: Camera, D: np.ndarray, colours: np.ndarray, ground_height
         dr = max(0.03, 0.04 * r)
         m = max(8, int(2 * np.pi * r / dr))
         a = np.arange(m) * 2 * np.pi / m + 0.5 * (len(rings) % 2) * 2 * np.pi / m
-        pos.append(np.stack([c[0] + r * np.cos(a), np.full(m, ground_height - 1e-3),
+        pos.append(np.stack([c[0] + r * np.cos(a), np.full(m, ground_height - 3e-3),
                              c[2] + r * np.sin(a)], 1))  # fmt: skip
-        size.append(np.full(m, 0.75 * dr))
+        size.append(np.full(m, 1.1 * dr))
         rings.append(m)
         r += dr
     p, s = np.concatenate(pos), np.concatenate(size)
@@ -109,28 +111,30 @@ def extend_ground(cam: Camera, D: np.ndarray, colours: np.ndarray, ground_height
 def extend_sky(cam: Camera, D: np.ndarray, horizon: np.ndarray, zenith: np.ndarray,
                radius: float, ground_height: float, n: int = 6000) -> dict:  # fmt: skip
     """A dome of Gaussians (radius ``radius`` around the camera) coloured from the image's
-    horizon colour to its zenith colour by elevation, where the reference view does not
-    see (the image's own sky pixels stay as lifted)."""
+    horizon colour to its zenith colour by elevation, behind everything lifted (the
+    image's own sky pixels stay in front of it)."""
     d = _fibonacci_dome(n)
     c = cam.position
     p = c + radius * d
-    keep = (p[:, 1] > ground_height - 0.02 * radius) & ~_visible_at_reference(cam, p, D, 0.5)
+    keep = p[:, 1] > ground_height - 0.02 * radius
     d, p = d[keep], p[keep]
     spacing = radius * np.sqrt(4 * np.pi / n)
     s = np.clip(d[:, 1], 0.0, 1.0) ** 0.6
     col = (1 - s)[:, None] * horizon + s[:, None] * zenith
-    scale = np.tile([0.8 * spacing, 0.8 * spacing, 0.02 * spacing], (len(p), 1))
+    scale = np.tile([1.1 * spacing, 1.1 * spacing, 0.02 * spacing], (len(p), 1))
     return {"position": p, "scale": scale, "rotation": _quat_z_to(-d), "color": col}
 
 
 def refine_colours(ds, cam: Camera, target: np.ndarray, pix: np.ndarray, n_pix: int,
-                   iterations: int = 4):  # fmt: skip
-    """Jacobi steps on the lifted pixels' colours so the reference render matches I_b."""
+                   iterations: int = 4, step: float = 0.6):  # fmt: skip
+    """Damped Jacobi steps on the lifted pixels' colours so that the reference render
+    matches I_b (undamped steps overshoot where neighbours weigh as much as the pixel)."""
     col = ds["color"].values.copy()
     for _ in range(iterations):
         r = render_rgb(ds, cam)
         resid = target[pix[:, 0], pix[:, 1]] - r.rgb[pix[:, 0], pix[:, 1]]
-        col[:n_pix] = np.clip(col[:n_pix] + resid, 0.0, 1.0)
+        col[:n_pix] = np.clip(col[:n_pix] + step * resid, 0.0, 1.0)
+        col[n_pix : 2 * n_pix] = col[:n_pix]  # the backing layer keeps its pixel's colour
         ds = ds.assign(color=(("gaussian", "rgb"), col.copy()))
     return ds
 
@@ -142,11 +146,12 @@ def refine_colours(ds, cam: Camera, target: np.ndarray, pix: np.ndarray, n_pix: 
         "splats": param("background.splats", default=None),
         "ground_height": param("stage1.ground_height", default=0.0),
         "extend_radius": param("stage1.lift_background.extend_radius", default=12.0),
-        "refine": param("stage1.lift_background.refine_iterations", default=4),
+        "refine": param("stage1.lift_background.refine_iterations", default=8),
+        "sigma": param("stage1.lift_background.sigma_px", default=0.35),
     },
     inputs=["background_image"],
 )
-def lift_background(ctx, background_image, *, splats, ground_height, extend_radius, refine):
+def lift_background(ctx, background_image, *, splats, ground_height, extend_radius, refine, sigma):
     """G_b in the physics frame (docs/stage1.md); meta: ground plane, camera-to-physics."""
     from cp4d_graph.splats.model import make_splats
 
@@ -176,7 +181,7 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
         source = np.full(len(parts["position"]), SOURCE_PLY, np.int8)
         pts = parts["position"]
     else:
-        g = pixel_gaussians(I_b, D, cam.K, cam.world_to_camera)
+        g = pixel_gaussians(I_b, D, cam.K, cam.world_to_camera, sigma_px=float(sigma))
         pts = g["position"]
         n_pix = len(pts)
     sub = pts[rng.choice(len(pts), min(len(pts), 5000), replace=False)]
@@ -204,10 +209,21 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
         ext_s = extend_sky(cam_p, D, horizon, zenith, sky_r, float(ground_height))
         rot = _rotate_quats(T, g["rotation"])
         keys = ("position", "scale", "rotation", "color")
-        lifted = {"position": P, "scale": g["scale"], "rotation": rot, "color": g["color"]}
+        # A backing layer: each pixel disc again, pushed back along its reference ray by
+        # BACKING of its depth and BACKING_SCALE times as wide. Hidden at the reference view
+        # (it lies behind its own pixel), it closes the gaps between the sharp front discs
+        # seen from elsewhere. Both layers share each pixel's colour.
+        cpos = cam_p.position
+        back = P + BACKING * (P - cpos)
+        lifted = {
+            "position": np.concatenate([P, back]),
+            "scale": np.concatenate([g["scale"], BACKING_SCALE * g["scale"]]),
+            "rotation": np.concatenate([rot, rot]),
+            "color": np.concatenate([g["color"], g["color"]]),
+        }
         data = {k: np.concatenate([lifted[k], ext_g[k], ext_s[k]]) for k in keys}
         data["opacity"] = np.full(len(data["position"]), 0.99)
-        source = np.concatenate([np.full(n_pix, SOURCE_PIXEL), np.full(len(ext_g["position"]),
+        source = np.concatenate([np.full(2 * n_pix, SOURCE_PIXEL), np.full(len(ext_g["position"]),
                                  SOURCE_GROUND), np.full(len(ext_s["position"]), SOURCE_SKY)])  # fmt: skip
         source = source.astype(np.int8)
     ds = make_splats(data["position"], data["scale"], data["rotation"], data["opacity"],

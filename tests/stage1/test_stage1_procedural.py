@@ -1,0 +1,172 @@
+"""The procedural defaults of Stage I, against the generator's ground truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cp4d_graph import Scene, build, open_scene
+from nodes.stage1 import PIPELINE, STAGE1_NODES
+from nodes.stage1.quality import iou, scene_quality
+from tests.stage1.conftest import executed, two_object_params, with_changes
+
+
+def test_background_depth_lies_on_the_ground_plane():
+    from backends.t2i import LABEL_GROUND, render_background
+    from nodes.stage1.common import reference_camera
+    from solvers.lifting import unproject
+
+    p = two_object_params(64)
+    cam, target = reference_camera(p["cameras"]["reference"])
+    r = render_background(p["plan"]["background"], cam, target)
+    assert r.rgb.shape == (48, 64, 3) and r.rgb.dtype == np.float32
+    assert r.depth.shape == (48, 64) and r.depth.dtype == np.float32
+    P = unproject(cam.K, cam.world_to_camera, r.depth)
+    ground = r.labels == LABEL_GROUND
+    assert ground.sum() > 0.4 * ground.size
+    assert np.abs(P[ground, 1]).max() < 1e-5 * r.depth.max()  # exact ray-plane depth
+    # Walls stand behind the look-at point: every wall pixel is farther than the target.
+    assert (r.depth[r.labels == 1] > 0.9 - 1e-6).all()
+
+
+def test_two_objects_give_two_masks_with_the_right_labels(two_object_store):
+    store, _ = two_object_store
+    arts = open_scene(store, "two")
+    seg, truth = arts["segment"], arts["stage1_truth"]
+    assert list(seg["object"].values) == ["ball", "box"]
+    M, I = seg["M_f"].values, arts["composite_image"]["I_bf"].values
+    assert M.dtype == np.uint8 and M.shape == (2, 84, 112)
+    for k, name in enumerate(["ball", "box"]):
+        assert iou(M[k], truth["mask"].values[k]) >= 0.95, name
+    red, blue = I[M[0] > 0].mean(0), I[M[1] > 0].mean(0)
+    assert red[0] > 2 * red[2] and blue[2] > 2 * blue[0]  # ball is red, box is blue
+    # The ball lies left of the box in the image (plan order, left to right).
+    assert np.nonzero(M[0])[1].mean() < np.nonzero(M[1])[1].mean()
+    assert (seg["I_f"].values[M.max(0) == 0] == 0).all()
+
+
+def test_like_coloured_objects_are_told_apart_by_position(tmp_path):
+    p = two_object_params(96)
+    p["plan"]["objects"]["box"]["color"] = [0.78, 0.12, 0.1]  # both red
+    rep = build(PIPELINE, [Scene("same", p, tmp_path)], tmp_path / "s", progress=False,
+                until=["segment", "stage1_truth"])  # fmt: skip
+    assert rep.ok, rep.records
+    arts = open_scene(tmp_path / "s", "same")
+    M, Mt = arts["segment"]["M_f"].values, arts["stage1_truth"]["mask"].values
+    # They touch in the image, so colour gives one region; 2D k-means on the pixels splits
+    # it with a straight cut (about 0.92 here) and the plan order names the halves.
+    assert iou(M[0], Mt[0]) >= 0.85 and iou(M[1], Mt[1]) >= 0.85
+    assert np.nonzero(M[0])[1].mean() < np.nonzero(M[1])[1].mean()
+
+
+def test_defaults_meet_the_quality_targets_on_generated_scenes(tmp_path):
+    from benchmarks.stage1_quality import random_scene
+
+    scenes = [Scene(f"g{i}", random_scene(i, 96), tmp_path) for i in (1, 4, 9)]
+    rep = build(PIPELINE, scenes, tmp_path / "s", progress=False)
+    assert rep.ok, rep.records
+    for s in scenes:
+        q = scene_quality(open_scene(tmp_path / "s", s.name), s.params["plan"]["background"])
+        assert min(q["iou"].values()) >= 0.95, (s.name, q["iou"])
+        assert q["psnr"]["ref"] >= 30.0, (s.name, q["psnr"])
+        assert q["depth_objects"] == (0.0, 1.0)  # generator depth: copied exactly
+        assert max(q["chamfer"].values()) < 0.2, q["chamfer"]
+
+
+def test_metrology_depth_against_the_truth(two_object_store):
+    from backends.depth import metrology_depth
+    from nodes.stage1.common import artifact_meta, camera_from_meta
+    from nodes.stage1.quality import depth_errors
+
+    store, _ = two_object_store
+    arts = open_scene(store, "two")
+    cam, _ = camera_from_meta(artifact_meta(arts["composite_image"])["camera"])
+    truth = arts["stage1_truth"]
+    D = metrology_depth(cam, arts["segment"]["M_f"].values)
+    objects = truth["mask"].values.max(0) > 0
+    absrel, delta = depth_errors(D, truth["depth"].values, objects)
+    assert absrel < 0.12 and delta > 0.95
+    from backends.t2i import LABEL_GROUND, render_background
+
+    bg = render_background(arts_background(store), cam, [0.0, 0.1, 0.0])
+    ground = (bg.labels == LABEL_GROUND) & ~objects & (arts["segment"]["M_f"].values.max(0) == 0)
+    assert np.abs(D[ground] - truth["depth"].values[ground]).max() < 1e-4
+
+
+def arts_background(store):
+    return two_object_params()["plan"]["background"]
+
+
+def test_lift_background_frame_and_no_void(two_object_store):
+    from nodes.stage1.common import artifact_meta, camera_from_meta
+    from nodes.stage1.lift_background import render_rgb
+    from nodes.stage1.quality import orbit_camera
+
+    store, _ = two_object_store
+    G_b = open_scene(store, "two")["lift_background"]
+    meta = artifact_meta(G_b)
+    n = np.asarray(meta["ground_plane"]["normal_world"])
+    assert np.degrees(np.arccos(min(n[1], 1.0))) < 0.5  # the true ground is y = 0
+    assert abs(meta["ground_plane"]["offset_world"]) < 2e-3
+    assert np.allclose(meta["world_to_physics"], np.eye(4), atol=1e-2)
+    cam, target = camera_from_meta(meta["camera_physics"])
+    # Ground and sky extended: no void anywhere, from the arc views to behind the scene
+    # (the sharp pixel discs alone leave half-covered pixels off the reference view).
+    for deg in (-30.0, 30.0, 90.0, 180.0):
+        r = render_rgb(G_b, orbit_camera(cam, target, deg))
+        assert r.alpha.min() > 0.98, deg
+
+
+def test_lift_foreground_canonical_frames(two_object_store):
+    store, _ = two_object_store
+    G = open_scene(store, "two")["lift_foreground"]
+    assert list(G["object"].values) == ["ball", "box"]
+    for k in range(2):
+        p = G["position"].values[G["gaussian_object"].values == k]
+        lo, hi = p.min(0), p.max(0)
+        assert np.allclose(0.5 * (lo + hi), 0.0, atol=1e-9)
+        assert np.max(hi - lo) == pytest.approx(1.0)
+    # The fitted sizes are metric: the ball is 0.2 m across, seen from its front half.
+    assert G["extent_m"].values[0] == pytest.approx(0.2, rel=0.15)
+
+
+def test_template_fit_recovers_the_shape(tmp_path):
+    from solvers.lifting import chamfer_after_similarity
+
+    p = with_changes(two_object_params(96), **{"stage1.lift_foreground.method": "template"})
+    rep = build(PIPELINE, [Scene("t", p, tmp_path)], tmp_path / "s", progress=False)
+    assert rep.ok, rep.records
+    arts = open_scene(tmp_path / "s", "t")
+    G, truth = arts["lift_foreground"], arts["stage1_truth"]
+    assert set(G["method"].values) == {"template"}
+    for k in range(2):
+        pred = G["position"].values[G["gaussian_object"].values == k]
+        assert chamfer_after_similarity(pred, truth["surface"].values[k]) < 0.05
+    assert G["extent_m"].values[0] == pytest.approx(0.2, rel=0.1)
+
+
+def test_background_text_change_recomputes_the_right_nodes(tmp_path):
+    """T_b changes I_b, so everything after it recomputes; the foreground's own settings
+    do not touch the background side."""
+    base = two_object_params(64)
+    store = tmp_path / "s"
+    rep = build(PIPELINE, [Scene("a", base, tmp_path)], store, progress=False)
+    assert rep.ok and len(executed(rep, "a")) == len(STAGE1_NODES)
+    grass = with_changes(base, **{"plan.T_b": "a lawn", "plan.background.surface": "grass"})
+    rep = build(PIPELINE, [Scene("a", grass, tmp_path)], store, progress=False)
+    assert rep.ok
+    ran = executed(rep, "a")
+    assert {"background_image", "lift_background"} <= ran
+    # I_bf = F_edit(I_b, T_f): the composite and what is cut from it follow I_b.
+    assert {"composite_image", "segment", "depth", "lift_foreground"} <= ran
+    tpl = with_changes(grass, **{"stage1.lift_foreground.method": "template"})
+    rep = build(PIPELINE, [Scene("a", tpl, tmp_path)], store, progress=False)
+    assert rep.ok and executed(rep, "a") == {"lift_foreground"}
+    light = with_changes(tpl, **{"backends.depth": {"name": "metrology"}})
+    rep = build(PIPELINE, [Scene("a", light, tmp_path)], store, progress=False)
+    assert rep.ok and executed(rep, "a") == {"depth", "lift_foreground"}
+
+
+def test_no_pipeline_node_reads_the_truth():
+    for n in STAGE1_NODES:
+        assert "stage1_truth" not in n.inputs.values(), n.name
