@@ -115,9 +115,68 @@ class MetrologyDepth:
         return metrology_depth(camera, masks, far=self.far)
 
 
+class DepthAnythingDepth:
+    """Depth Anything (transformers) from a local folder; metric, or relative inverse depth
+    with scale and shift fitted to the metrology ground plane (module docstring)."""
+
+    name = "depth-anything"
+
+    def __init__(self, path=None, metric: bool | None = None, far: float = 30.0) -> None:
+        from transformers import AutoImageProcessor, DepthAnythingForDepthEstimation
+
+        from backends.weights import weights_dir
+
+        root = weights_dir(path, "depth-anything", required=("config.json",))
+        try:
+            self.model = DepthAnythingForDepthEstimation.from_pretrained(
+                str(root), use_safetensors=True, local_files_only=True).eval()  # fmt: skip
+            self.processor = AutoImageProcessor.from_pretrained(str(root), local_files_only=True)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(
+                f"backend 'depth-anything': cannot load weights from {str(root)!r}: {exc}"
+            ) from exc
+        kind = getattr(self.model.config, "depth_estimation_type", "relative")
+        self.metric = (kind == "metric") if metric is None else bool(metric)
+        self.far = float(far)
+
+    def predict(self, image: np.ndarray) -> np.ndarray:
+        """The network's raw output resized to the image (metres, or relative disparity)."""
+        import torch
+
+        H, W = image.shape[:2]
+        u8 = (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8)
+        inputs = self.processor(images=u8, return_tensors="pt")
+        with torch.no_grad():
+            pred = self.model(**inputs).predicted_depth
+        pred = torch.nn.functional.interpolate(pred[:, None], size=(H, W), mode="bilinear",
+                                               align_corners=False)  # fmt: skip
+        return pred[0, 0].numpy().astype(np.float64)
+
+    def estimate(self, image: np.ndarray, *, camera: Camera, masks: np.ndarray,
+                 **_ignored) -> np.ndarray:  # fmt: skip
+        raw = self.predict(image)
+        if self.metric:
+            return np.clip(raw, 1e-3, self.far).astype(np.float32)
+        return fit_to_ground(raw, camera, masks, self.far)
+
+
+def fit_to_ground(rel: np.ndarray, camera: Camera, masks: np.ndarray, far: float = 30.0):
+    """Relative disparity -> metres: 1/z = a rel + b, least squares over the ground pixels
+    (below the horizon, outside every mask) against the metrology ground plane."""
+    Dg = ground_depth(camera, far=far)
+    ground = (Dg < far) & (np.asarray(masks).max(axis=0) == 0 if len(masks) else True)
+    if ground.sum() < 10:
+        raise ConfigError("depth-anything: fewer than 10 ground pixels to fit scale and shift")
+    A = np.stack([rel[ground], np.ones(int(ground.sum()))], axis=1)
+    (a, b), *_ = np.linalg.lstsq(A, 1.0 / Dg[ground], rcond=None)
+    disp = np.clip(a * rel + b, 1.0 / far, None)
+    return (1.0 / disp).astype(np.float32)
+
+
 DEPTH: dict[str, Callable[..., object]] = {
     "generator": GeneratorDepth,
     "metrology": MetrologyDepth,
+    "depth-anything": DepthAnythingDepth,
 }
 
 

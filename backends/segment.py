@@ -222,7 +222,76 @@ class ChangeSegmenter:
         return SegmentResult(masks, image_f, np.where(union > 0, alpha, 0.0).astype(np.float32))
 
 
-SEGMENT: dict[str, Callable[..., object]] = {"change": ChangeSegmenter}
+class SamSegmenter:
+    """SAM (transformers) prompted by the change detector: for each object, the box and
+    the interior point of its changed region; of SAM's candidate masks the one with the
+    best IoU with that region minus its colour cost to the plan's colour is kept."""
+
+    name = "sam"
+
+    def __init__(self, path=None, multimask: bool = True) -> None:
+        from transformers import SamModel, SamProcessor
+
+        from backends.weights import weights_dir
+
+        root = weights_dir(path, "sam", required=("config.json",))
+        try:
+            self.model = SamModel.from_pretrained(str(root), use_safetensors=True,
+                                                  local_files_only=True).eval()  # fmt: skip
+            self.processor = SamProcessor.from_pretrained(str(root), local_files_only=True)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(
+                f"backend 'sam': cannot load weights from {str(root)!r}: {exc}"
+            ) from exc
+        self.multimask = bool(multimask)
+        self.prompts = ChangeSegmenter()
+
+    def segment(self, image_bf: np.ndarray, *, image_b: np.ndarray, names: Sequence[str],
+                objects: Mapping, seed: int = 0) -> SegmentResult:  # fmt: skip
+        import torch
+
+        base = self.prompts.segment(image_bf, image_b=image_b, names=names, objects=objects)
+        H, W = image_bf.shape[:2]
+        u8 = (np.clip(image_bf, 0, 1) * 255 + 0.5).astype(np.uint8)
+        masks = np.zeros_like(base.masks)
+        for k, name in enumerate(names):
+            region = base.masks[k] > 0
+            if not region.any():
+                continue
+            ys, xs = np.nonzero(region)
+            inner = ndi.distance_transform_edt(region)
+            py, px = np.unravel_index(np.argmax(inner), inner.shape)  # deepest interior point
+            inputs = self.processor(images=u8, input_boxes=[[[float(xs.min()), float(ys.min()),
+                                    float(xs.max()), float(ys.max())]]],
+                                    input_points=[[[[float(px), float(py)]]]],
+                                    return_tensors="pt")  # fmt: skip
+            with torch.no_grad():
+                out = self.model(**inputs, multimask_output=self.multimask)
+            cands = (
+                self.processor.image_processor.post_process_masks(
+                    out.pred_masks, inputs["original_sizes"], inputs["reshaped_input_sizes"]
+                )[0]
+                .numpy()
+                .reshape(-1, H, W)
+            )
+            colour = np.asarray(objects[name].get("color", (0.5, 0.5, 0.5)), float)[None]
+            best, best_score = region, -np.inf
+            for c in cands:
+                if not c.any():
+                    continue
+                inter = (c & region).sum() / max((c | region).sum(), 1)
+                cc = float(
+                    colour_cost(image_bf[c].mean(0, keepdims=True).astype(float), colour)[0, 0]
+                )
+                if inter - cc > best_score:
+                    best, best_score = c, inter - cc
+            masks[k] = best
+        union = masks.max(axis=0) if len(masks) else np.zeros((H, W), np.uint8)
+        image_f = np.where(union[..., None] > 0, image_bf, 0.0).astype(np.float32)
+        return SegmentResult(masks, image_f, union.astype(np.float32))
+
+
+SEGMENT: dict[str, Callable[..., object]] = {"change": ChangeSegmenter, "sam": SamSegmenter}
 
 
 def make_segment(settings: Mapping | None):

@@ -272,7 +272,7 @@ class DiffusersT2I:
         root = weights_dir(path, name, required=("model_index.json",))
         cls = getattr(diffusers, pipeline_class)
         try:
-            self.pipe = cls.from_pretrained(str(root), torch_dtype=getattr(torch, dtype),
+            self.pipe = cls.from_pretrained(str(root), dtype=getattr(torch, dtype),
                                             use_safetensors=True, local_files_only=True)  # fmt: skip
         except (OSError, ValueError) as exc:
             raise ConfigError(

@@ -1,0 +1,120 @@
+"""Tiny models with random weights, built from small configs and saved with save_pretrained,
+so the backends' real loading and calling code runs offline (no hub, no downloads)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def byte_vocab() -> dict[str, int]:
+    """A byte-level BPE vocabulary with no merges (every byte is a token, also with the
+    end-of-word suffix), plus the start and end tokens: enough for a CLIP tokenizer."""
+    from transformers.convert_slow_tokenizer import bytes_to_unicode
+
+    syms = list(bytes_to_unicode().values())
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for s in syms + [s + "</w>" for s in syms]:
+        vocab.setdefault(s, len(vocab))
+    return vocab
+
+
+def tiny_sd_components(in_channels: int = 4) -> dict:
+    """UNet, VAE, CLIP text encoder, tokenizer and scheduler of a tiny Stable Diffusion."""
+    import torch
+    from diffusers import AutoencoderKL, DDIMScheduler, UNet2DConditionModel
+    from transformers import CLIPTextConfig, CLIPTextModel, CLIPTokenizer
+
+    torch.manual_seed(0)
+    tokenizer = CLIPTokenizer(vocab=byte_vocab(), merges=[], model_max_length=16)
+    text = CLIPTextModel(CLIPTextConfig(
+        bos_token_id=0, eos_token_id=1, pad_token_id=1, hidden_size=16, intermediate_size=24,
+        num_attention_heads=2, num_hidden_layers=1, vocab_size=len(tokenizer),
+        max_position_embeddings=16))  # fmt: skip
+    unet = UNet2DConditionModel(
+        block_out_channels=(8, 16), layers_per_block=1, sample_size=8, in_channels=in_channels,
+        out_channels=4, down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"), cross_attention_dim=16,
+        norm_num_groups=4, attention_head_dim=4)  # fmt: skip
+    vae = AutoencoderKL(
+        block_out_channels=[8, 8], in_channels=3, out_channels=3, latent_channels=4,
+        down_block_types=["DownEncoderBlock2D", "DownEncoderBlock2D"],
+        up_block_types=["UpDecoderBlock2D", "UpDecoderBlock2D"], norm_num_groups=4)  # fmt: skip
+    sched = DDIMScheduler(beta_start=0.00085, beta_end=0.012, beta_schedule="scaled_linear",
+                          clip_sample=False, set_alpha_to_one=False, steps_offset=1)  # fmt: skip
+    return {"unet": unet, "vae": vae, "text_encoder": text, "tokenizer": tokenizer,
+            "scheduler": sched, "safety_checker": None, "feature_extractor": None,
+            "requires_safety_checker": False}  # fmt: skip
+
+
+def save_tiny_sd(folder: Path) -> Path:
+    from diffusers import StableDiffusionPipeline
+
+    pipe = StableDiffusionPipeline(**tiny_sd_components())
+    pipe.save_pretrained(str(folder), safe_serialization=True)
+    return folder
+
+
+def save_tiny_instruct_pix2pix(folder: Path) -> Path:
+    from diffusers import StableDiffusionInstructPix2PixPipeline
+
+    comps = tiny_sd_components(in_channels=8)
+    StableDiffusionInstructPix2PixPipeline(**comps).save_pretrained(str(folder),
+                                                                   safe_serialization=True)  # fmt: skip
+    return folder
+
+
+def save_tiny_sam(folder: Path) -> Path:
+    """A tiny SamModel + SamProcessor (image size 64)."""
+    import torch
+    from transformers import (
+        SamConfig,
+        SamImageProcessor,
+        SamMaskDecoderConfig,
+        SamModel,
+        SamProcessor,
+        SamPromptEncoderConfig,
+        SamVisionConfig,
+    )
+
+    torch.manual_seed(0)
+    vision = SamVisionConfig(hidden_size=16, intermediate_size=32, num_hidden_layers=1,
+                             num_attention_heads=2, output_channels=16, image_size=64,
+                             patch_size=8, global_attn_indexes=[0], window_size=0,
+                             mlp_dim=32, num_pos_feats=8)  # fmt: skip
+    prompt = SamPromptEncoderConfig(hidden_size=16, image_size=64, patch_size=8,
+                                    mask_input_channels=4)  # fmt: skip
+    decoder = SamMaskDecoderConfig(hidden_size=16, mlp_dim=32, num_hidden_layers=1,
+                                   num_attention_heads=2, iou_head_hidden_dim=16)  # fmt: skip
+    model = SamModel(SamConfig(vision_config=vision.to_dict(), prompt_encoder_config=prompt
+                               .to_dict(), mask_decoder_config=decoder.to_dict()))  # fmt: skip
+    model.save_pretrained(str(folder), safe_serialization=True)
+    proc = SamProcessor(SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64,
+                                                                             "width": 64}))  # fmt: skip
+    proc.save_pretrained(str(folder))
+    return folder
+
+
+def save_tiny_depth_anything(folder: Path, metric: bool = False) -> Path:
+    """A tiny DepthAnythingForDepthEstimation (a 1-layer DINOv2 backbone) + its processor."""
+    import torch
+    from transformers import (
+        DepthAnythingConfig,
+        DepthAnythingForDepthEstimation,
+        Dinov2Config,
+        DPTImageProcessor,
+    )
+
+    torch.manual_seed(0)
+    backbone = Dinov2Config(hidden_size=16, num_hidden_layers=4, num_attention_heads=2,
+                            intermediate_size=32, image_size=56, patch_size=14,
+                            out_features=["stage1", "stage2", "stage3", "stage4"],
+                            reshape_hidden_states=False, apply_layernorm=True)  # fmt: skip
+    cfg = DepthAnythingConfig(backbone_config=backbone.to_dict(), reassemble_hidden_size=16,
+                              neck_hidden_sizes=[8, 8, 8, 8], fusion_hidden_size=8,
+                              head_hidden_size=8, patch_size=14,
+                              depth_estimation_type="metric" if metric else "relative",
+                              max_depth=20)  # fmt: skip
+    DepthAnythingForDepthEstimation(cfg).save_pretrained(str(folder), safe_serialization=True)
+    DPTImageProcessor(size={"height": 56, "width": 56}, keep_aspect_ratio=False,
+                      ensure_multiple_of=14, do_pad=False).save_pretrained(str(folder))  # fmt: skip
+    return folder
