@@ -34,21 +34,27 @@ class Param:
     ``path`` is dotted into the scene mapping. Without a ``default`` the parameter is
     required. ``file=True`` means the value is a path relative to the scene file: the node
     receives the resolved absolute :class:`~pathlib.Path`, and the key hashes the file's
-    bytes, so editing the file recomputes the node.
+    bytes, so editing the file recomputes the node. ``weights=True`` means the value is
+    model-backend settings ``{name, path?, ...}`` (or None): the node receives them with
+    ``path`` resolved, and the key holds the settings with ``path`` replaced by a content
+    hash of that weights directory, so a moved folder is a hit and new weights a miss.
     """
 
     path: str
     default: Any = _MISSING
     file: bool = False
+    weights: bool = False
 
     @property
     def required(self) -> bool:
         return self.default is _MISSING
 
 
-def param(path: str, default: Any = _MISSING, *, file: bool = False) -> Param:
+def param(
+    path: str, default: Any = _MISSING, *, file: bool = False, weights: bool = False
+) -> Param:
     """Declare a parameter read at dotted ``path`` (optionally with a default)."""
-    return Param(path, default, file)
+    return Param(path, default, file, weights)
 
 
 @dataclass

@@ -286,6 +286,17 @@ def _resolve_params(scene: Scene, node: Node) -> tuple[dict[str, Any], dict[str,
                 )
             kwargs[arg] = path
             keyed[p.path] = {"file": value, "sha256": _sha256_file(path)}
+        elif p.weights and isinstance(value, Mapping) and value.get("path") is not None:
+            from cp4d_graph.weights import weights_sha256
+
+            path = (scene.root / str(value["path"])).resolve()
+            settings = {k: v for k, v in value.items() if k != "path"}
+            encode(
+                settings, where=f"{scene.describe()}: parameter {p.path!r} of node {node.name!r}"
+            )
+            kwargs[arg] = {**settings, "path": str(path)}
+            keyed[p.path] = {**settings, "weights_sha256": weights_sha256(
+                path, f"{scene.describe()}: {p.path} (backend {value.get('name')!r})")}  # fmt: skip
         else:
             encode(value, where=f"{scene.describe()}: parameter {p.path!r} of node {node.name!r}")
             kwargs[arg] = value

@@ -38,7 +38,7 @@ def _image_vars(prefix: str, rgb: np.ndarray, depth: np.ndarray | None) -> dict:
         "background": "plan.background",
         "reference": "cameras.reference",
         "seed": param("seed", default=0),
-        "settings": param("backends.t2i", default=None),
+        "settings": param("backends.t2i", default=None, weights=True),
     },
 )
 def background_image(ctx, *, T_b, background, reference, seed, settings) -> Artifact:
@@ -81,7 +81,7 @@ def _edit(background_image: xr.Dataset, T_f, objects, background, seed, settings
         "objects": "plan.objects",
         "background": "plan.background",
         "seed": param("seed", default=0),
-        "settings": param("backends.edit", default=None),
+        "settings": param("backends.edit", default=None, weights=True),
     },
     inputs=["background_image"],
 )
@@ -110,7 +110,7 @@ def composite_image(ctx, background_image, *, T_f, objects, background, seed, se
         "objects": "plan.objects",
         "background": "plan.background",
         "seed": param("seed", default=0),
-        "settings": param("backends.edit", default=None),
+        "settings": param("backends.edit", default=None, weights=True),
     },
     inputs=["background_image"],
 )

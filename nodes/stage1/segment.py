@@ -22,7 +22,7 @@ from nodes.stage1.common import (
     params={
         "objects": "plan.objects",
         "seed": param("seed", default=0),
-        "settings": param("backends.segment", default=None),
+        "settings": param("backends.segment", default=None, weights=True),
     },
     inputs=["background_image", "composite_image"],
 )
@@ -56,7 +56,7 @@ def segment(ctx, background_image, composite_image, *, objects, seed, settings) 
 @node(
     "depth",
     version="1",
-    params={"settings": param("backends.depth", default=None)},
+    params={"settings": param("backends.depth", default=None, weights=True)},
     inputs=["composite_image", "segment"],
 )
 def depth(ctx, composite_image, segment, *, settings) -> Artifact:

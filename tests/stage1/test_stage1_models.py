@@ -187,3 +187,32 @@ def test_model_backends_run_through_the_nodes(models, tmp_path):
     assert arts["depth"]["D_bf"].shape == (H, W)
     meta = arts["lift_background"].attrs["cp4d"]["meta"]
     assert meta["depth_source"] == "metrology ground plane"
+
+
+def test_the_key_holds_the_weights_content_not_their_path(models, tmp_path):
+    import shutil
+
+    from cp4d_graph import Scene, build
+    from nodes.stage1 import PIPELINE
+    from tests.stage1.conftest import executed, two_object_params
+
+    def scene(path):
+        p = two_object_params(W)
+        p["backends"] = {"t2i": {"name": "sd", "path": str(path), "steps": 1}}
+        return [Scene("k", p, tmp_path)]
+
+    store = tmp_path / "s"
+    rep = build(PIPELINE, scene(models["sd"]), store, progress=False, until=["background_image"])
+    assert rep.ok and executed(rep, "k") == {"background_image"}
+    moved = tmp_path / "moved-sd"
+    shutil.copytree(models["sd"], moved)
+    rep = build(PIPELINE, scene(moved), store, progress=False, until=["background_image"])
+    assert rep.ok and executed(rep, "k") == set()  # same weights elsewhere: a hit
+    cfg = moved / "scheduler" / "scheduler_config.json"
+    cfg.write_text(cfg.read_text().replace('"steps_offset": 1', '"steps_offset": 0'))
+    rep = build(PIPELINE, scene(moved), store, progress=False, until=["background_image"])
+    assert rep.ok and executed(rep, "k") == {"background_image"}  # new content: a miss
+    rep = build(PIPELINE, scene(tmp_path / "gone"), store, progress=False,
+                until=["background_image"])  # fmt: skip
+    err = rep.records["k"]["stages"]["background_image"]["error"]["message"]
+    assert str(tmp_path / "gone") in err and "'sd'" in err
