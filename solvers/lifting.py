@@ -99,6 +99,7 @@ def pixel_gaussians(
         "color": np.clip(rgb[sel].astype(np.float64), 0.0, 1.0),
         "pixel": np.argwhere(sel),
         "normal": n[sel],
+        "edge": flat[sel],
     }
 
 

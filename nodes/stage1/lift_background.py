@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage as ndi
 
 from cp4d_graph.contract import Artifact, node, param
 from cp4d_graph.splats.cameras import Camera
@@ -23,7 +24,7 @@ from solvers.errors import ConfigError
 from solvers.lifting import align_up, pixel_gaussians, ransac_plane, rotmat_to_quat
 
 SOURCE_PIXEL, SOURCE_GROUND, SOURCE_SKY, SOURCE_PLY = 0, 1, 2, 3
-BACKING, BACKING_SCALE = 0.12, 2.5
+BACKING, BACKING_SCALE = 0.12, 2.0
 
 
 def render_rgb(ds, camera: Camera, background=(0.0, 0.0, 0.0)):
@@ -68,13 +69,16 @@ def _quat_z_to(d: np.ndarray) -> np.ndarray:
     return rotmat_to_quat(_frames_from_normals(d))
 
 
-def _visible_at_reference(cam: Camera, p: np.ndarray, D: np.ndarray, tol: float = 0.03):
-    """Points that the reference view already sees (inside the image, not behind D_b)."""
+def _visible_at_reference(cam: Camera, p: np.ndarray, D: np.ndarray, tol: float = 0.03,
+                          size: np.ndarray | float = 0.0):  # fmt: skip
+    """Points that the reference view already sees: a disc of std ``size`` reaching into
+    the image (2 sigma: a weight of at most e^-2 there), not behind D_b there."""
     uv, z = cam.project(p)
     H, W = D.shape
+    r = 2.0 * np.asarray(size) * cam.fy / np.maximum(z, 1e-9) + 1.0
     j = np.round(uv[:, 0]).astype(np.int64)
     i = np.round(uv[:, 1]).astype(np.int64)
-    inside = (z > 0) & (j >= -1) & (j <= W) & (i >= -1) & (i <= H)
+    inside = (z > 0) & (j >= -r) & (j <= W - 1 + r) & (i >= -r) & (i <= H - 1 + r)
     ji, ii = np.clip(j, 0, W - 1), np.clip(i, 0, H - 1)
     return inside & (z < D[ii, ji] * (1.0 + tol))
 
@@ -99,8 +103,16 @@ def extend_ground(cam: Camera, D: np.ndarray, colours: np.ndarray, ground_height
         rings.append(m)
         r += dr
     p, s = np.concatenate(pos), np.concatenate(size)
+    # Discs whose centre the image sees are dropped; discs just outside it shrink until
+    # 2 sigma stays outside (a wide disc there would be sorted before the lifted pixels it
+    # overlaps and cover them).
     keep = ~_visible_at_reference(cam, p, D)
     p, s = p[keep], s[keep]
+    uv, z = cam.project(p)
+    H, W = D.shape
+    out_px = np.maximum.reduce([-uv[:, 0], uv[:, 0] - (W - 1), -uv[:, 1], uv[:, 1] - (H - 1)])
+    near = (z > 0) & _visible_at_reference(cam, p, D, size=s)
+    s = np.where(near, np.clip(0.5 * np.maximum(out_px, 0.5) * z / cam.fy, 0.15 * s, s), s)
     pick = colours[rng.integers(0, len(colours), len(p))]
     col = 0.5 * pick + 0.5 * colours.mean(axis=0)
     scale = np.stack([s, s, 0.02 * s], 1)
@@ -126,7 +138,7 @@ def extend_sky(cam: Camera, D: np.ndarray, horizon: np.ndarray, zenith: np.ndarr
 
 
 def refine_colours(ds, cam: Camera, target: np.ndarray, pix: np.ndarray, n_pix: int,
-                   iterations: int = 4, step: float = 0.6):  # fmt: skip
+                   backed: np.ndarray, iterations: int = 4, step: float = 0.6):  # fmt: skip
     """Damped Jacobi steps on the lifted pixels' colours so that the reference render
     matches I_b (undamped steps overshoot where neighbours weigh as much as the pixel)."""
     col = ds["color"].values.copy()
@@ -134,7 +146,7 @@ def refine_colours(ds, cam: Camera, target: np.ndarray, pix: np.ndarray, n_pix: 
         r = render_rgb(ds, cam)
         resid = target[pix[:, 0], pix[:, 1]] - r.rgb[pix[:, 0], pix[:, 1]]
         col[:n_pix] = np.clip(col[:n_pix] + step * resid, 0.0, 1.0)
-        col[n_pix : 2 * n_pix] = col[:n_pix]  # the backing layer keeps its pixel's colour
+        col[n_pix : n_pix + len(backed)] = col[backed]  # a backing disc: its pixel's colour
         ds = ds.assign(color=(("gaussian", "rgb"), col.copy()))
     return ds
 
@@ -213,23 +225,28 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
         # BACKING of its depth and BACKING_SCALE times as wide. Hidden at the reference view
         # (it lies behind its own pixel), it closes the gaps between the sharp front discs
         # seen from elsewhere. Both layers share each pixel's colour.
-        cpos = cam_p.position
-        back = P + BACKING * (P - cpos)
+        # Not within 2 px of a depth edge: splats are sorted by centre depth, so a wide
+        # backing disc of the near side of an edge would cover the far side's pixels.
+        edge = np.zeros(D.shape, bool)
+        edge[g["pixel"][:, 0], g["pixel"][:, 1]] = g["edge"]
+        edge = ndi.binary_dilation(edge, iterations=2)
+        bk = ~edge[g["pixel"][:, 0], g["pixel"][:, 1]]
+        back = P[bk] + BACKING * (P[bk] - cam_p.position)
         lifted = {
             "position": np.concatenate([P, back]),
-            "scale": np.concatenate([g["scale"], BACKING_SCALE * g["scale"]]),
-            "rotation": np.concatenate([rot, rot]),
-            "color": np.concatenate([g["color"], g["color"]]),
+            "scale": np.concatenate([g["scale"], BACKING_SCALE * g["scale"][bk]]),
+            "rotation": np.concatenate([rot, rot[bk]]),
+            "color": np.concatenate([g["color"], g["color"][bk]]),
         }
         data = {k: np.concatenate([lifted[k], ext_g[k], ext_s[k]]) for k in keys}
         data["opacity"] = np.full(len(data["position"]), 0.99)
-        source = np.concatenate([np.full(2 * n_pix, SOURCE_PIXEL), np.full(len(ext_g["position"]),
+        source = np.concatenate([np.full(n_pix + int(bk.sum()), SOURCE_PIXEL), np.full(len(ext_g["position"]),
                                  SOURCE_GROUND), np.full(len(ext_s["position"]), SOURCE_SKY)])  # fmt: skip
         source = source.astype(np.int8)
     ds = make_splats(data["position"], data["scale"], data["rotation"], data["opacity"],
                      data["color"], name="G_b")  # fmt: skip
     if splats is None and int(refine) > 0:
-        ds = refine_colours(ds, cam_p, I_b, g["pixel"], n_pix, int(refine))
+        ds = refine_colours(ds, cam_p, I_b, g["pixel"], n_pix, np.flatnonzero(bk), int(refine))
     ds["gaussian_source"] = (("gaussian",), source, {"codes": "0 pixel, 1 ground extension, "
                              "2 sky extension, 3 imported PLY"})  # fmt: skip
     ds["position"].attrs["units"] = "m"
