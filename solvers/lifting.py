@@ -116,8 +116,8 @@ def ransac_plane(
     the most inliers (|n . x - d| < threshold), refined by least squares on them.
 
     Returns (n, d, inlier mask). Candidates tilted beyond the prior's cone are refused, so
-    a wall never wins over the floor. Among near-equal candidates the lowest wins (ties of
-    a table top and the floor pick the one under the rest)."""
+    a wall never wins over the floor; of two horizontal planes (a table top and the floor)
+    the one holding more of the points wins."""
     pts = np.asarray(points, dtype=np.float64)
     if len(pts) < 3:
         raise ConfigError(f"ransac_plane: need at least 3 points, got {len(pts)}")

@@ -23,7 +23,7 @@ from nodes.stage1.common import artifact_meta, camera_from_meta, camera_meta, wr
 from solvers.errors import ConfigError
 from solvers.lifting import align_up, pixel_gaussians, ransac_plane, rotmat_to_quat
 
-SOURCE_PIXEL, SOURCE_GROUND, SOURCE_SKY, SOURCE_PLY = 0, 1, 2, 3
+SOURCE_PIXEL, SOURCE_GROUND, SOURCE_SKY, SOURCE_PLY, SOURCE_BACKING = 0, 1, 2, 3, 4
 BACKING, BACKING_SCALE = 0.12, 2.0
 
 
@@ -240,7 +240,8 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
         }
         data = {k: np.concatenate([lifted[k], ext_g[k], ext_s[k]]) for k in keys}
         data["opacity"] = np.full(len(data["position"]), 0.99)
-        source = np.concatenate([np.full(n_pix + int(bk.sum()), SOURCE_PIXEL), np.full(len(ext_g["position"]),
+        source = np.concatenate([np.full(n_pix, SOURCE_PIXEL), np.full(int(bk.sum()),
+                                 SOURCE_BACKING), np.full(len(ext_g["position"]),
                                  SOURCE_GROUND), np.full(len(ext_s["position"]), SOURCE_SKY)])  # fmt: skip
         source = source.astype(np.int8)
     ds = make_splats(data["position"], data["scale"], data["rotation"], data["opacity"],
@@ -248,7 +249,7 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
     if splats is None and int(refine) > 0:
         ds = refine_colours(ds, cam_p, I_b, g["pixel"], n_pix, np.flatnonzero(bk), int(refine))
     ds["gaussian_source"] = (("gaussian",), source, {"codes": "0 pixel, 1 ground extension, "
-                             "2 sky extension, 3 imported PLY"})  # fmt: skip
+                             "2 sky extension, 3 imported PLY, 4 pixel backing"})  # fmt: skip
     ds["position"].attrs["units"] = "m"
     ds["scale"].attrs["units"] = "m"
     r = render_rgb(ds, cam_p)
@@ -275,6 +276,7 @@ def lift_background(ctx, background_image, *, splats, ground_height, extend_radi
                 "ground": int((source == SOURCE_GROUND).sum()),
                 "sky": int((source == SOURCE_SKY).sum()),
                 "ply": int((source == SOURCE_PLY).sum()),
+                "backing": int((source == SOURCE_BACKING).sum()),
             },  # fmt: skip
         },
         files=["G_b_reference.png"],

@@ -172,3 +172,60 @@ def test_background_text_change_recomputes_the_right_nodes(tmp_path):
 def test_no_pipeline_node_reads_the_truth():
     for n in STAGE1_NODES:
         assert "stage1_truth" not in n.inputs.values(), n.name
+
+
+def _sha(path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_lift_background_imports_a_3dgs_ply_and_levels_it(two_object_store, tmp_path):
+    """A tilted, raised reconstruction: RANSAC finds its floor, and the physics frame puts
+    that floor at y = 0 with gravity along -y."""
+    from cp4d_graph.splats.model import transform_splats
+    from cp4d_graph.splats.ply import write_splats
+    from nodes.stage1.lift_background import SOURCE_PLY
+    from solvers.lifting import align_up
+
+    store, params = two_object_store
+    G_b = open_scene(store, "two")["lift_background"]
+    G = G_b[["position", "scale", "rotation", "opacity", "color"]]
+    G = G.isel(gaussian=np.flatnonzero(G_b["gaussian_source"].values == 0))
+    tilt = align_up(np.array([0.0, np.cos(0.2), np.sin(0.2)])).T  # +y -> tilted by 0.2 rad
+    ply = write_splats(transform_splats(G, R=tilt, t=[0.0, 0.3, 0.0]), tmp_path / "bg.ply")
+    p = with_changes(params, background={"splats": {"path": "bg.ply", "sha256": _sha(ply)}})
+    rep = build(PIPELINE, [Scene("ply", p, tmp_path)], tmp_path / "s", progress=False,
+                until=["lift_background"])  # fmt: skip
+    assert rep.ok, rep.records
+    out = open_scene(tmp_path / "s", "ply")["lift_background"]
+    assert (out["gaussian_source"].values == SOURCE_PLY).all()
+    y = out["position"].values[:, 1]
+    floor = np.abs(G["position"].values[:, 1]) < 1e-3  # the floor pixels before the tilt
+    assert np.abs(y[floor]).max() < 5e-3
+    n = np.asarray(out.attrs["cp4d"]["meta"]["ground_plane"]["normal_world"])
+    assert np.allclose(n, [0.0, np.cos(0.2), np.sin(0.2)], atol=2e-3)
+
+
+def test_lift_foreground_imports_a_mesh_asset(two_object_store, tmp_path):
+    import trimesh
+
+    store, params = two_object_store
+    mesh = trimesh.creation.box(extents=(0.4, 0.1, 0.2))
+    path = tmp_path / "slab.glb"
+    mesh.export(path)
+    assets = {"box": {"path": "slab.glb", "sha256": _sha(path)}}
+    p = with_changes(params, **{"stage1.lift_foreground.assets": assets})
+    rep = build(PIPELINE, [Scene("asset", p, tmp_path)], tmp_path / "s", progress=False,
+                until=["lift_foreground"])  # fmt: skip
+    assert rep.ok, rep.records
+    G = open_scene(tmp_path / "s", "asset")["lift_foreground"]
+    assert list(G["method"].values) == ["depth", "asset"]
+    pts = G["position"].values[G["gaussian_object"].values == 1]
+    ext = pts.max(0) - pts.min(0)
+    assert np.allclose(ext, [1.0, 0.25, 0.5], atol=0.03)  # canonical: unit largest extent
+    bad = with_changes(p, **{"stage1.lift_foreground.assets.box.sha256": "0" * 64})
+    rep = build(PIPELINE, [Scene("asset", bad, tmp_path)], tmp_path / "s", progress=False,
+                until=["lift_foreground"])  # fmt: skip
+    err = rep.records["asset"]["stages"]["lift_foreground"]["error"]
+    assert err["type"] == "ConfigError" and _sha(path) in err["message"]
