@@ -216,3 +216,17 @@ def test_the_key_holds_the_weights_content_not_their_path(models, tmp_path):
                 until=["background_image"])  # fmt: skip
     err = rep.records["k"]["stages"]["background_image"]["error"]["message"]
     assert str(tmp_path / "gone") in err and "'sd'" in err
+
+
+def test_qwen_image_text_to_image(tmp_path):
+    from backends.t2i import make_t2i
+    from cp4d_graph.splats.cameras import Camera
+    from tests.stage1.tiny_models import save_tiny_qwen_image
+
+    path = save_tiny_qwen_image(tmp_path / "qwen-image")
+    b = make_t2i({"name": "qwen-image", "path": str(path), "steps": 2, "max_sequence_length": 16})
+    cam = Camera.from_fov(50, 32, 32)
+    a = b.generate("a wooden table", camera=cam, seed=1)
+    assert a.rgb.shape == (32, 32, 3) and a.rgb.dtype == np.float32 and a.depth is None
+    assert np.array_equal(a.rgb, b.generate("a wooden table", camera=cam, seed=1).rgb)
+    assert not np.array_equal(a.rgb, b.generate("a wooden table", camera=cam, seed=2).rgb)

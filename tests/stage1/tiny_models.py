@@ -118,3 +118,43 @@ def save_tiny_depth_anything(folder: Path, metric: bool = False) -> Path:
     DPTImageProcessor(size={"height": 56, "width": 56}, keep_aspect_ratio=False,
                       ensure_multiple_of=14, do_pad=False).save_pretrained(str(folder))  # fmt: skip
     return folder
+
+
+def save_tiny_qwen_image(folder: Path) -> Path:
+    """A tiny QwenImagePipeline: a 2-layer Qwen2.5-VL text encoder, a byte-level Qwen2
+    tokenizer, the Qwen-Image VAE and a 2-layer MMDiT (the diffusers test's sizes)."""
+    import torch
+    from diffusers import (
+        AutoencoderKLQwenImage,
+        FlowMatchEulerDiscreteScheduler,
+        QwenImagePipeline,
+        QwenImageTransformer2DModel,
+    )
+    from transformers import Qwen2_5_VLConfig, Qwen2_5_VLForConditionalGeneration, Qwen2Tokenizer
+
+    torch.manual_seed(0)
+    transformer = QwenImageTransformer2DModel(
+        patch_size=2, in_channels=16, out_channels=4, num_layers=2, attention_head_dim=16,
+        num_attention_heads=3, joint_attention_dim=16, guidance_embeds=False,
+        axes_dims_rope=(8, 4, 4))  # fmt: skip
+    vae = AutoencoderKLQwenImage(base_dim=24, z_dim=4, dim_mult=[1, 2, 4], num_res_blocks=1,
+                                 temperal_downsample=[False, True], latents_mean=[0.0] * 4,
+                                 latents_std=[1.0] * 4)  # fmt: skip
+    config = Qwen2_5_VLConfig(
+        text_config={"hidden_size": 16, "intermediate_size": 16, "num_hidden_layers": 2,
+                     "num_attention_heads": 2, "num_key_value_heads": 2,
+                     "rope_scaling": {"mrope_section": [1, 1, 2], "rope_type": "default",
+                                      "type": "default"}, "rope_theta": 1000000.0},
+        vision_config={"depth": 2, "hidden_size": 16, "intermediate_size": 16, "num_heads": 2,
+                       "out_hidden_size": 16},
+        hidden_size=16, vocab_size=1024, vision_end_token_id=1001, vision_start_token_id=1000,
+        vision_token_id=1002)  # fmt: skip
+    text = Qwen2_5_VLForConditionalGeneration(config).eval()
+    vocab = byte_vocab()
+    vocab["<|endoftext|>"] = vocab.pop("<|endoftext|>", len(vocab))
+    tokenizer = Qwen2Tokenizer(vocab=vocab, merges=[])
+    pipe = QwenImagePipeline(transformer=transformer, vae=vae,
+                             scheduler=FlowMatchEulerDiscreteScheduler(), text_encoder=text,
+                             tokenizer=tokenizer)  # fmt: skip
+    pipe.save_pretrained(str(folder), safe_serialization=True)
+    return folder
