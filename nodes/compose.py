@@ -1,14 +1,13 @@
-"""``compose``: the objects and the background in one world frame.
+"""``compose``: assemble the objects and the background in one world frame.
 
 Produces the static background G_b (procedural ground + sky, or the user's 3DGS PLY,
-plus every static object's Gaussians baked in at its pose) and the per-object similarity
-transform (S, P) that maps each simulated object into the background:
-x_world = S (x_sim - c0) + c0 + P, with c0 the object's centre of mass at t = 0 (for an
-emitter's fluid: when it first exists).  Today
-S and P come from the scene file (identity by default); the text-driven stage will estimate
-them (paper Sec. "Automated 4D Scene Composition") and feed the same fields.  It also
-records where everything goes over time (world bounds per object), which ``render`` uses
-to aim cameras and size the ground.
+plus every static object's Gaussians baked in at its pose) and records where everything
+goes over time (world bounds per object), which ``render`` uses to aim cameras and size the
+ground.  The objects are already placed: a scene's ``similarity`` (S, P) is applied to the
+geometry before simulation (``SceneObject.placed``), and the text-driven ``place`` node
+estimates S and P before ``simulate`` (paper Sec. "Automated 4D Scene Composition"), so
+compose applies no transform to the simulated objects: a similarity applied to a simulated
+trajectory would scale space but not time, i.e. change gravity to S g.
 """
 
 from __future__ import annotations
@@ -24,7 +23,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried; rigid bounds about the body COM
+VERSION = "3"  # 3: no similarity (objects are placed before simulation); 2: SH carried
 
 
 def object_bounds(
@@ -61,22 +60,15 @@ def object_bounds(
     version=VERSION,
     params={
         "objects": "objects",
-        "similarity": "similarity",
         "look": "ground.look",
         "background": "background",
         "settings": "settings.background",
     },
     inputs={"lift": "lift", "simulate": "simulate"},
 )
-def compose(ctx, lift, simulate, *, objects, similarity, look, background, settings) -> xr.Dataset:
-    """Background Gaussians in the world and the per-object similarity transforms."""
-    S = np.array([similarity[n]["scale"] for n in objects], dtype=float)
-    P = np.array([similarity[n]["translation"] for n in objects], dtype=float)
-    c0 = _first_finite(simulate["com"].values)
-    lo, hi = object_bounds(simulate, lift, objects)
-    # Bounds after the similarity.
-    lo_w = S[:, None] * (lo - c0) + c0 + P
-    hi_w = S[:, None] * (hi - c0) + c0 + P
+def compose(ctx, lift, simulate, *, objects, look, background, settings) -> xr.Dataset:
+    """Background Gaussians in the world and the objects' world bounds over the run."""
+    lo_w, hi_w = object_bounds(simulate, lift, objects)
     finite = np.isfinite(lo_w).all(axis=1) & np.isfinite(hi_w).all(axis=1)
     slo = lo_w[finite].min(axis=0) if finite.any() else np.zeros(3)
     shi = hi_w[finite].max(axis=0) if finite.any() else np.zeros(3)
@@ -112,42 +104,24 @@ def compose(ctx, lift, simulate, *, objects, similarity, look, background, setti
         loc = lift.isel(gaussian=np.flatnonzero(sel))
         from cp4d_graph.splats import transform_splats
 
-        ds = transform_splats(_plain(loc), R=R, t=t)
-        ds = transform_splats(ds, s=S[j], t=(1 - S[j]) * c0[j] + P[j])
-        parts.append(_plain(ds))
+        parts.append(_plain(transform_splats(_plain(loc), R=R, t=t)))
     g = B.concat(parts)
     out = g.assign(
-        similarity_scale=(("object",), S),
-        similarity_translation=(("object", "xyz"), P),
-        similarity_center=(("object", "xyz"), c0),
         bounds_lo=(("object", "xyz"), lo_w),
         bounds_hi=(("object", "xyz"), hi_w),
         scene_center=(("xyz",), center),
         scene_radius=((), radius),
     ).assign_coords(object=list(objects))
-    out.attrs.update({"background": kind, "similarity": "x_world = S (x - c0) + c0 + P"})
+    out.attrs.update({"background": kind})
     for v in (
         "position",
         "scale",
-        "similarity_translation",
-        "similarity_center",
         "bounds_lo",
         "bounds_hi",
         "scene_center",
         "scene_radius",
     ):
         out[v].attrs["units"] = "m"
-    return out
-
-
-def _first_finite(com: np.ndarray) -> np.ndarray:
-    """Per object, the centre of mass at the first frame where it exists (a fluid fed by an
-    emitter has none at t = 0); 0 if it never does."""
-    out = np.zeros(com.shape[1:])
-    for j in range(com.shape[1]):
-        ok = np.flatnonzero(np.isfinite(com[:, j]).all(axis=1))
-        if len(ok):
-            out[j] = com[ok[0], j]
     return out
 
 

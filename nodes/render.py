@@ -4,7 +4,7 @@ Per frame the world Gaussians are: the composed background G_b, each rigid body'
 Gaussians moved by its transform (q_t, com_t) about its model-frame centre of mass
 (``transform_splats``, which also rotates higher-degree SH), each MPM particle's Gaussian moved to the
 particle and deformed by F (Sigma_t = F Sigma_0 F^T, SH rotated by F's polar rotation), each fluid particle's Gaussian at
-the particle; then every object's similarity (S, P) from ``compose``.  Rendering is the
+the particle (objects were placed before simulation, so no transform follows).  Rendering is the
 Numba rasterizer of cp4d_graph.splats.  Arrays ``<view>_rgb`` (uint8, what the videos
 encode), ``<view>_alpha`` and ``<view>_depth`` (camera z, 0 where empty) are stored; the
 mp4 files (and per-frame 3DGS PLY files on request) are side files of the artifact.
@@ -25,7 +25,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: SH carried and rotated; rigid Gaussians about the body COM
+VERSION = "3"  # 3: no similarity after simulation; 2: SH carried and rotated
 
 
 class FrameBuilder:
@@ -39,9 +39,6 @@ class FrameBuilder:
             *(comp[k].values for k in ("position", "scale", "rotation", "opacity", "color")),
             sh=comp["sh"].values if "sh" in comp else None,
         )
-        self.S = comp["similarity_scale"].values
-        self.P = comp["similarity_translation"].values
-        self.c0 = comp["similarity_center"].values
         self.solver = sim["solver"].values
         self.com = sim["com"].values
         self.quat = sim["orientation"].values
@@ -67,7 +64,7 @@ class FrameBuilder:
             self.q0 = sim["initial_orientation"].values
 
     def body(self, t: int, j: int) -> xr.Dataset:
-        """Rigid body j's Gaussians at frame t, before the similarity: x = com_t + R(q_t)
+        """Rigid body j's Gaussians at frame t: x = com_t + R(q_t)
         (x_m - com_m), SH rotated with the body (transform_splats)."""
         from cp4d_graph.splats import transform_splats
 
@@ -81,7 +78,7 @@ class FrameBuilder:
         for j in range(len(self.objects)):
             if self.solver[j] != "rigid":
                 continue
-            parts.append(self._similar(j, self.body(t, j)))
+            parts.append(self.body(t, j))
         if self.has_particles:
             parts += self._particles(t)
         return B.concat(parts)
@@ -129,16 +126,8 @@ class FrameBuilder:
             ds = B.splat_dataset(pos, scale, rot, op, col, sh=sh)
             if self.solver[j] == "mpm" and F is not None:
                 ds = deform_splats(ds, F[live[order]], pos)
-            out.append(self._similar(j, ds))
+            out.append(ds)
         return out
-
-    def _similar(self, j: int, ds: xr.Dataset) -> xr.Dataset:
-        """Object j's similarity x -> S (x - c0) + c0 + P (a uniform scale and a translation
-        leave view directions, hence SH, unchanged)."""
-        S, P, c0 = self.S[j], self.P[j], self.c0[j]
-        return B.splat_dataset(S * (ds["position"].values - c0) + c0 + P, S * ds["scale"].values,
-                               ds["rotation"].values, ds["opacity"].values, ds["color"].values,
-                               sh=ds["sh"].values if "sh" in ds else None)  # fmt: skip
 
 
 def cameras_for(cameras: dict, render: dict, comp: xr.Dataset):

@@ -670,6 +670,10 @@ def scene_from_marked(marked: Marked, base: Path | None = None) -> S.Scene:
                 f"duplicate object name {o.name!r} (also objects[{seen[o.name]}]); names must be unique",
             )
         seen.setdefault(o.name, i)
+    # Placement before physics: each object's similarity is applied to its geometry here,
+    # so the overlap checks, lift and simulate all see the placed (metric) object.
+    objects = [o.placed() if o is not None else None for o in objects]
+    # (the automatic reference camera frames the placed objects too).
     cameras = _cameras(c, top.get("cameras"), ("cameras",), objects)
     outputs = S.Outputs()
     if "outputs" in top:

@@ -141,8 +141,11 @@ ELASTIC_MODELS = ("fixed_corotated", "neo_hookean", "stvk")
 
 @dataclass(frozen=True)
 class Similarity:
-    """Compose's per-object similarity: x_world = scale * (x - c0) + c0 + translation,
-    with c0 the object's centre at t = 0 (identity by default)."""
+    """An object's placement (S, P): its geometry is scaled by ``scale`` about its model
+    origin and the origin moved by ``translation`` *before* simulation (the loader applies
+    it: ``SceneObject.placed``), so the physics runs in metric world units at the placed
+    size (identity by default).  Applied to a simulated trajectory instead, it would scale
+    space but not time, i.e. change gravity to S g."""
 
     scale: float = 1.0
     translation: Vec3 = (0.0, 0.0, 0.0)
@@ -165,6 +168,21 @@ class SceneObject:
     @property
     def solver(self) -> str | None:
         return self.material.solver
+
+    def placed(self) -> SceneObject:
+        """This object with its similarity applied at t = 0: the shape scaled by S about the
+        model origin, the origin at position + P.  Velocities and spin are world-frame
+        (m/s, rad/s) and stay as given; the similarity is kept as the record of it."""
+        from dataclasses import replace
+
+        from cp4d_graph.scene.shapes import scaled
+
+        sim = self.similarity
+        if sim.scale == 1.0 and not any(sim.translation):
+            return self
+        pos = tuple(float(a + b) for a, b in zip(self.position, sim.translation))
+        shape = None if self.shape is None else scaled(self.shape, sim.scale)
+        return replace(self, shape=shape, position=pos)
 
 
 @dataclass(frozen=True)

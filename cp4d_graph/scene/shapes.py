@@ -191,6 +191,27 @@ Shape = Sphere | Box | Cylinder | Capsule | MeshShape | SplatShape
 SHAPE_KINDS = ("sphere", "box", "cylinder", "capsule", "mesh", "splats")
 
 
+def scaled(shape: Shape, s: float) -> Shape:
+    """The shape scaled by ``s`` about its model origin (a placement's S applied to the
+    geometry, so the physics sees the object at its placed size).  Every shape is centred
+    on its centroid, which scales with it, so the origin stays the centroid."""
+    s = float(s)
+    if s == 1.0:
+        return shape
+    if isinstance(shape, Sphere):
+        return Sphere(shape.radius * s)
+    if isinstance(shape, Box):
+        return Box(tuple(e * s for e in shape.extents))
+    if isinstance(shape, (Cylinder, Capsule)):
+        return type(shape)(shape.radius * s, shape.height * s)
+    if isinstance(shape, MeshShape):
+        sc = shape.scale
+        return MeshShape(shape.path, sc * s if isinstance(sc, float) else tuple(x * s for x in sc))
+    if isinstance(shape, SplatShape):
+        return SplatShape(shape.path, shape.scale * s)
+    raise TypeError(f"scaled: unknown shape {shape!r}")
+
+
 def read_ply_xyz(path: str | Path) -> np.ndarray:
     """The vertex positions of a PLY file (point cloud or 3DGS layout), via trimesh."""
     import trimesh

@@ -1,0 +1,661 @@
+"""Automated 4D scene composition: the scale S and position P of each foreground object.
+
+Paper Sec. "Automated 4D Scene Composition": G_f* = S G_f + P, initialised from the composite
+image's depth (P) and the reference frustum (S), then refined by minimising
+||Î_bf(P, S) - I_bf||² with a differentiable rasterizer, first S with P fixed, then P.
+Arrays in, arrays out; no graph imports.
+
+Frames (docs/compose.md):
+
+- The paper identifies its world frame with the reference camera's frame, so P^z is the
+  depth itself.  That frame is OpenCV's here: x right, y down, z forward (the camera frame of
+  ``cp4d_graph.splats.cameras``).
+- cp4d's physics frame is right-handed, y up, metres, the ground plane y = ground height (it
+  comes from the background's lift).  ``camera_to_physics`` (4x4, rigid) maps a reference-
+  camera point to the physics frame, x_phys = R x_cam + t; the reference camera's
+  ``world_to_camera`` in the physics frame is its inverse.  Everything below returns P in
+  the physics frame; the paper's P is ``camera_to_physics^-1 P``.
+- G_f is given in its canonical frame (centred, largest extent 1, y up along the physics
+  frame's y), so S is the object's metric size and P is where its centre goes.
+
+A camera is anything with ``fx, fy, cx, cy, width, height`` (a ``cp4d_graph.splats.Camera``
+or the mapping stored in a Stage I artifact's meta) and, where the physics frame is needed,
+a ``world_to_camera`` (physics to camera, 4x4).
+
+All rendering inside the optimisation goes through :func:`rasterize` (one line to swap the
+rasterizer: ``RASTERIZER``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from solvers.errors import ConfigError
+
+SPLAT_KEYS = ("position", "scale", "rotation", "opacity", "color")
+MODES = ("sequential", "joint", "no_S", "no_P")
+Support = None | float | int | np.ndarray  # plane height, index of a supporting object, points
+
+
+# --- cameras and frames ----------------------------------------------------------------------
+
+
+def _get(camera: Any, key: str) -> Any:
+    return camera[key] if isinstance(camera, Mapping) else getattr(camera, key)
+
+
+def intrinsics(camera: Any) -> tuple[np.ndarray, int, int]:
+    """(fx, fy, cx, cy), width, height of a camera object or meta mapping."""
+    intr = np.array([float(_get(camera, k)) for k in ("fx", "fy", "cx", "cy")])
+    return intr, int(_get(camera, "width")), int(_get(camera, "height"))
+
+
+def physics_to_camera(camera: Any, camera_to_physics: np.ndarray | None = None) -> np.ndarray:
+    """The 4x4 physics-to-camera matrix: the inverse of ``camera_to_physics`` when given,
+    else the camera's own ``world_to_camera`` (its world is then the physics frame)."""
+    if camera_to_physics is None:
+        return np.asarray(_get(camera, "world_to_camera"), dtype=np.float64)
+    T = np.asarray(camera_to_physics, dtype=np.float64)
+    R = T[:3, :3]
+    if T.shape != (4, 4) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+        raise ConfigError(
+            "camera_to_physics must be a rigid 4x4 transform (rotation + translation), got "
+            f"shape {T.shape} with R R^T != I; express the depth in metres before placing"
+        )
+    V = np.eye(4)
+    V[:3, :3] = R.T
+    V[:3, 3] = -R.T @ T[:3, 3]
+    return V
+
+
+def to_camera(points: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Physics-frame points (..., 3) in the camera frame of the 4x4 physics-to-camera V."""
+    return np.asarray(points, dtype=np.float64) @ V[:3, :3].T + V[:3, 3]
+
+
+def to_physics(points: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Camera-frame points (..., 3) in the physics frame (inverse of :func:`to_camera`)."""
+    return (np.asarray(points, dtype=np.float64) - V[:3, 3]) @ V[:3, :3]
+
+
+def backproject(u: float, v: float, depth: float, intr: np.ndarray) -> np.ndarray:
+    """Phi: pixel (u, v) at camera z-depth ``depth`` -> the camera-frame point (OpenCV)."""
+    fx, fy, cx, cy = intr
+    return np.array([(u - cx) / fx * depth, (v - cy) / fy * depth, depth])
+
+
+# --- initialisation ---------------------------------------------------------------------------
+
+
+def _masks(M_f: np.ndarray) -> np.ndarray:
+    M = np.asarray(M_f) > 0
+    return M[None] if M.ndim == 2 else M
+
+
+def centroid_pixel(mask: np.ndarray) -> tuple[int, int]:
+    """(row, col) of the mask's centroid, or of the mask pixel nearest to it when the
+    centroid falls outside the mask (a ring, a bent object): its depth is the object's."""
+    rows, cols = np.nonzero(mask)
+    if len(rows) == 0:
+        raise ConfigError("init_P: an object's mask M_f is empty; the object is not visible")
+    r, c = rows.mean(), cols.mean()
+    i = int(np.argmin((rows - r) ** 2 + (cols - c) ** 2))
+    if mask[int(round(r)), int(round(c))]:
+        return int(round(r)), int(round(c))
+    return int(rows[i]), int(cols[i])
+
+
+def centroid_depth(mask: np.ndarray, D_bf: np.ndarray, window: int = 1) -> tuple[int, int, float]:
+    """(row, col, depth): D_bf at the centroid pixel, as the median over the mask pixels of the
+    (2 window + 1)^2 neighbourhood (one noisy depth pixel does not move P)."""
+    r, c = centroid_pixel(mask)
+    sl = np.s_[max(r - window, 0) : r + window + 1, max(c - window, 0) : c + window + 1]
+    d = np.asarray(D_bf, dtype=np.float64)[sl][mask[sl]]
+    d = d[np.isfinite(d) & (d > 0)]
+    if not len(d):
+        raise ConfigError(f"init_P: no positive finite depth in D_bf around pixel ({r}, {c})")
+    return r, c, float(np.median(d))
+
+
+def init_P(
+    M_f: np.ndarray,
+    D_bf: np.ndarray,
+    camera: Any,
+    camera_to_physics: np.ndarray | None = None,
+    window: int = 1,
+) -> np.ndarray:
+    """P = Phi(D_bf[centroid(M_f)]) in the physics frame, (K, 3) for masks (K, H, W).
+
+    The paper's P (its world = the camera frame) is ``to_camera(P, V)``, whose z is the depth.
+    This is the visible front surface at the centroid; :func:`init_placement` moves it to the
+    object's centre."""
+    V = physics_to_camera(camera, camera_to_physics)
+    intr, _, _ = intrinsics(camera)
+    out = []
+    for m in _masks(M_f):
+        r, c, d = centroid_depth(m, D_bf, window)
+        out.append(to_physics(backproject(c, r, d, intr), V))
+    P = np.array(out)
+    return P[0] if np.asarray(M_f).ndim == 2 else P
+
+
+def image_bounds(camera: Any) -> tuple[float, float, float, float]:
+    """(u_min, u_max, v_min, v_max) of the image plane in pixels (its outer edges)."""
+    _, W, H = intrinsics(camera)
+    return -0.5, W - 0.5, -0.5, H - 0.5
+
+
+def mask_bounds(mask: np.ndarray) -> tuple[float, float, float, float]:
+    """(u_min, u_max, v_min, v_max) of the mask's bounding box (outer pixel edges)."""
+    rows, cols = np.nonzero(mask)
+    return cols.min() - 0.5, cols.max() + 0.5, rows.min() - 0.5, rows.max() + 0.5
+
+
+def frustum_scale(
+    extents_xy: Sequence[float],
+    P_cam: Sequence[float],
+    camera: Any,
+    bounds: Sequence[float] | None = None,
+) -> float:
+    """The paper's S: the largest scale keeping G_f inside the frustum slice at depth P^z,
+
+        S = min(min(P^x - B^x_min, B^x_max - P^x), min(P^y - B^y_min, B^y_max - P^y))
+            / (max(dG^x, dG^y) / 2),
+
+    with B the slice's bounds at z = P^z, ``P_cam`` = (P^x, P^y, P^z) in the camera frame (the
+    paper's world) and ``extents_xy`` = (dG^x, dG^y) G_f's extents along the camera's x and y
+    (``camera_extents``).  ``bounds`` (pixels, default the image edges as in the paper) may be
+    a mask's bounding box, which sizes the object to its silhouette instead of the frame.
+    """
+    intr, _, _ = intrinsics(camera)
+    fx, fy, cx, cy = intr
+    px, py, pz = (float(v) for v in P_cam)
+    if not pz > 0:
+        raise ConfigError(f"frustum_scale: P^z must be in front of the camera (> 0), got {pz}")
+    u0, u1, v0, v1 = image_bounds(camera) if bounds is None else bounds
+    bx = ((u0 - cx) / fx * pz, (u1 - cx) / fx * pz)
+    by = ((v0 - cy) / fy * pz, (v1 - cy) / fy * pz)
+    room = min(min(px - bx[0], bx[1] - px), min(py - by[0], by[1] - py))
+    half = 0.5 * max(float(extents_xy[0]), float(extents_xy[1]))
+    if not half > 0:
+        raise ConfigError(f"frustum_scale: G_f has no extent in x and y ({extents_xy})")
+    if not room > 0:
+        raise ConfigError(
+            f"frustum_scale: P = {P_cam} lies outside the frustum slice x in {bx}, y in {by}"
+        )
+    return room / half
+
+
+def camera_extents(points: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """(dG^x, dG^y, dG^z): extents of canonical points along the camera's axes (rotation
+    only: the paper's G_f axes are the camera's)."""
+    pc = np.asarray(points, dtype=np.float64) @ V[:3, :3].T
+    return np.ptp(pc, axis=0)
+
+
+def init_placement(
+    G_f: Sequence[Mapping[str, np.ndarray]],
+    M_f: np.ndarray,
+    D_bf: np.ndarray,
+    camera: Any,
+    camera_to_physics: np.ndarray | None = None,
+    *,
+    bounds: str = "mask",
+    surface_offset: bool = True,
+    supports: Sequence[Support] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(S0 (K,), P0 (K, 3)): the initialisation of every object, in the physics frame.
+
+    - P from the centroid depth (:func:`init_P`), S from :func:`frustum_scale` at that depth.
+    - ``bounds``: "image" is the paper's frustum (S is then an upper bound: the object would
+      touch the nearest image edge); "mask" (default) uses the mask's bounding box, which
+      gives the object its silhouette's size.
+    - ``surface_offset``: the depth at the centroid is the object's visible front surface,
+      its centre lies S dG^z / 2 further along the ray; both S and the depth scale with the
+      slice's depth z, so z = d / (1 - a dG^z / 2) with S = a z (exact for the linear model).
+    - ``supports`` (per object): snap the objects that rest on a surface (:func:`snap_to_support`).
+    """
+    if bounds not in ("mask", "image"):
+        raise ConfigError(f"init_placement: bounds must be 'mask' or 'image', got {bounds!r}")
+    V = physics_to_camera(camera, camera_to_physics)
+    intr, _, _ = intrinsics(camera)
+    masks = _masks(M_f)
+    if len(masks) != len(G_f):
+        raise ConfigError(f"init_placement: {len(masks)} masks for {len(G_f)} objects")
+    S0, P0 = np.zeros(len(G_f)), np.zeros((len(G_f), 3))
+    for k, (g, m) in enumerate(zip(G_f, masks)):
+        r, c, d = centroid_depth(m, D_bf)
+        ext = camera_extents(g["position"], V)
+        b = image_bounds(camera) if bounds == "image" else mask_bounds(m)
+        a = frustum_scale(ext[:2], backproject(c, r, 1.0, intr), camera, b)  # S per unit depth
+        z = d
+        if surface_offset and bounds == "mask" and a * ext[2] / 2 < 0.9:
+            z = d / (1.0 - a * ext[2] / 2)
+        S0[k] = a * z
+        P0[k] = to_physics(backproject(c, r, z, intr), V)
+    if supports is not None:
+        for k in range(len(G_f)):
+            if supports[k] is not None:
+                P0[k] = snap_to_support(
+                    P0[k], S0[k], G_f[k]["position"], _support_points(supports[k], G_f, S0, P0)
+                )
+    return S0, P0
+
+
+# --- supporting surfaces ----------------------------------------------------------------------
+
+
+def _support_points(s: Support, G_f, S, P):
+    """A support as snap_to_support takes it: a plane height, or points (another object's
+    placed Gaussian centres for an integer index)."""
+    if isinstance(s, (int, np.integer)) and not isinstance(s, bool):
+        return S[s] * np.asarray(G_f[s]["position"]) + P[s]
+    return s
+
+
+def support_height(support: float | np.ndarray, footprint_lo, footprint_hi) -> float:
+    """Height of a support under an xz footprint: a plane's y, or the highest support point
+    whose (x, z) lies inside the footprint."""
+    if np.ndim(support) == 0:
+        return float(support)
+    pts = np.asarray(support, dtype=np.float64)
+    inside = np.all((pts[:, [0, 2]] >= footprint_lo) & (pts[:, [0, 2]] <= footprint_hi), axis=1)
+    if not inside.any():
+        raise ConfigError(
+            f"snap_to_support: no support point under the object's footprint x,z in "
+            f"[{footprint_lo}, {footprint_hi}]; the object does not stand on its support"
+        )
+    return float(pts[inside, 1].max())
+
+
+def snap_to_support(
+    P: np.ndarray, S: float, points: np.ndarray, support: float | np.ndarray
+) -> np.ndarray:
+    """P with P^y moved so that the object's lowest Gaussian centre touches the support:
+    no gap, no interpenetration (the physics' hull is that of the Gaussian centres).
+
+    ``points``: G_f's canonical centres; ``support``: a plane height (the ground, a table
+    top) or support points (N, 3) in the physics frame, of which the highest under the
+    object's xz footprint is the surface."""
+    x = S * np.asarray(points, dtype=np.float64) + np.asarray(P, dtype=np.float64)
+    h = support_height(support, x[:, [0, 2]].min(axis=0), x[:, [0, 2]].max(axis=0))
+    out = np.array(P, dtype=np.float64)
+    out[1] += h - x[:, 1].min()
+    return out
+
+
+# --- rendering --------------------------------------------------------------------------------
+
+
+def _rasterizer():
+    """The differentiable rasterizer every render of the optimisation goes through (swap the
+    import for the Numba forward+backward, which has the same signature)."""
+    from solvers.splats.raster_torch import rasterize_torch
+
+    return rasterize_torch
+
+
+RASTERIZER = _rasterizer
+
+
+@dataclass
+class View:
+    """A (possibly cropped) reference view: physics-to-camera V, intrinsics, size."""
+
+    V: np.ndarray
+    intr: np.ndarray
+    width: int
+    height: int
+    x0: int = 0
+    y0: int = 0
+
+    @classmethod
+    def of(cls, camera: Any, camera_to_physics: np.ndarray | None = None) -> View:
+        intr, W, H = intrinsics(camera)
+        return cls(physics_to_camera(camera, camera_to_physics), intr, W, H)
+
+    def crop(self, x0: int, x1: int, y0: int, y1: int) -> View:
+        """Pixels [y0, y1) x [x0, x1) of this view (the principal point moves)."""
+        intr = self.intr - np.array([0.0, 0.0, x0, y0])
+        return View(self.V, intr, x1 - x0, y1 - y0, self.x0 + x0, self.y0 + y0)
+
+    def slice(self, img: np.ndarray) -> np.ndarray:
+        return img[self.y0 : self.y0 + self.height, self.x0 : self.x0 + self.width]
+
+
+class Scene:
+    """G_b and the canonical G_f of K objects as torch tensors, rendered for any (S, P)."""
+
+    def __init__(
+        self,
+        G_b: Mapping[str, np.ndarray] | None,
+        G_f: Sequence[Mapping[str, np.ndarray]],
+        dtype=None,
+    ) -> None:
+        import torch
+
+        self.torch = torch
+        self.dtype = dtype or torch.float64
+        parts = ([G_b] if G_b is not None else []) + list(G_f)
+        ids = ([np.full(len(G_b["position"]), -1)] if G_b is not None else []) + [
+            np.full(len(g["position"]), k) for k, g in enumerate(G_f)
+        ]
+        cat = {k: np.concatenate([np.asarray(p[k], dtype=np.float64) for p in parts]) for k in SPLAT_KEYS}
+        cat["opacity"] = cat["opacity"].reshape(-1)
+        self.t = {k: torch.as_tensor(v, dtype=self.dtype) for k, v in cat.items()}
+        self.ids = np.concatenate(ids)
+        self.K = len(G_f)
+        self.canonical = [np.asarray(g["position"], dtype=np.float64) for g in G_f]
+
+    def render(self, S, P, view: View, background=(0.0, 0.0, 0.0), colors=None):
+        """(rgb (h, w, 3), alpha, depth) of the scene with object k at S[k] G_f + P[k]."""
+        from solvers.splats.raster_torch import apply_object_transforms
+
+        torch = self.torch
+        S = torch.as_tensor(S, dtype=self.dtype)
+        P = torch.as_tensor(P, dtype=self.dtype).reshape(-1, 3)
+        m, s, q = apply_object_transforms(
+            self.t["position"], self.t["scale"], self.t["rotation"], self.ids, S, P
+        )
+        c = self.t["color"] if colors is None else colors
+        return rasterize(m, s, q, self.t["opacity"], c, view, background)
+
+    def visibility(self, S, P, view: View) -> np.ndarray:
+        """(K, h, w): each object's share of every pixel's colour, occlusion included (the
+        scene rendered with colour = 1 on object k's Gaussians, 0 elsewhere)."""
+        torch = self.torch
+        out = []
+        with torch.no_grad():
+            for k in range(self.K):
+                c = torch.zeros_like(self.t["color"])
+                c[torch.as_tensor(self.ids == k)] = 1.0
+                out.append(self.render(S, P, view, colors=c)[0][..., 0].numpy())
+        return np.array(out)
+
+
+def rasterize(means, scales, quats, opacities, colors, view: View, background=(0.0, 0.0, 0.0)):
+    """The one call into the differentiable rasterizer (see ``RASTERIZER``)."""
+    return RASTERIZER()(
+        means, scales, quats, opacities, colors, view.V, view.intr, view.width, view.height,
+        background,
+    )  # fmt: skip
+
+
+def render_composite(G_b, G_f, S, P, camera, camera_to_physics=None, background=(0.0, 0.0, 0.0)):
+    """Numpy (rgb, alpha, depth, visibility (K, H, W)) of the placed scene in the reference view:
+    the re-rendered reference view of the placement (and the synthetic composites of the
+    tests and the benchmark)."""
+    import torch
+
+    scene = Scene(G_b, G_f)
+    view = View.of(camera, camera_to_physics)
+    with torch.no_grad():
+        rgb, alpha, depth = scene.render(S, P, view, background)
+    return rgb.numpy(), alpha.numpy(), depth.numpy(), scene.visibility(S, P, view)
+
+
+# --- refinement -------------------------------------------------------------------------------
+
+
+@dataclass
+class Settings:
+    """The refinement preset (``settings.place`` in a scene)."""
+
+    iters: int = 150  # cap per stage
+    rtol: float = 1e-4  # stop a stage when the relative loss change stays below this ...
+    patience: int = 8  # ... for this many iterations
+    lr: float = 0.04  # Adam step: log S, and P in units of the object's size S0
+    lr_final: float = 0.004  # exponential decay to this by the cap
+    depth_weight: float = 1.0  # weight of the masked relative-depth term (0: image only)
+    margin: float = 0.5  # each object's loss region: its mask box grown by this x its size
+    blur: tuple[float, ...] = (2.0, 0.0)  # coarse-to-fine rounds (Gaussian blur std, px)
+    bake_depth: float = 1.3  # G_b beyond this x the masks' far depth is pre-rendered (0: never)
+
+
+@dataclass
+class Result:
+    """What the refinement returns: S, P, the start, and the loss history."""
+
+    S: np.ndarray
+    P: np.ndarray
+    S0: np.ndarray
+    P0: np.ndarray
+    loss: np.ndarray  # (iterations,) loss at every Adam iteration, all stages
+    stage: np.ndarray  # (iterations,) index into stages
+    stages: list[str] = field(default_factory=list)  # e.g. "S@blur2", "P@blur0"
+    iterations: dict[str, int] = field(default_factory=dict)
+
+
+def _regions(masks: np.ndarray, margin: float, W: int, H: int):
+    """Per object the loss region: its mask's bounding box grown by ``margin`` x its size (at
+    least 3 px), so that an object too big or beside its mask is seen against background."""
+    boxes = []
+    for m in masks:
+        rows, cols = np.nonzero(m)
+        if not len(rows):
+            raise ConfigError("optimise_placement: an object's mask M_f is empty")
+        h, w = np.ptp(rows) + 1, np.ptp(cols) + 1
+        gy, gx = max(3, int(np.ceil(margin * h))), max(3, int(np.ceil(margin * w)))
+        boxes.append(
+            (max(cols.min() - gx, 0), min(cols.max() + gx + 1, W), max(rows.min() - gy, 0),
+             min(rows.max() + gy + 1, H))
+        )  # fmt: skip
+    return boxes
+
+
+def _blur(img, sigma: float):
+    """Separable Gaussian blur of (h, w, c) in torch (the coarse rounds' wide basin)."""
+    import torch
+
+    if sigma <= 0:
+        return img
+    r = int(np.ceil(3 * sigma))
+    x = torch.arange(-r, r + 1, dtype=img.dtype)
+    k = torch.exp(-0.5 * (x / sigma) ** 2)
+    k = k / k.sum()
+    t = img.permute(2, 0, 1)[:, None]  # (c, 1, h, w)
+    t = torch.nn.functional.pad(t, (r, r, r, r), mode="replicate")
+    t = torch.nn.functional.conv2d(t, k.reshape(1, 1, 1, -1))
+    t = torch.nn.functional.conv2d(t, k.reshape(1, 1, -1, 1))
+    return t[:, 0].permute(1, 2, 0)
+
+
+class Objective:
+    """The masked loss sum_k [ mean_{R_k} |Î - I|² + w_D mean_{M_k} ((D̂ - D) / D)² ] over the
+    crop that holds every object's region R_k; rendered with all objects and G_b together, so
+    occlusion between them is the rasterizer's."""
+
+    def __init__(self, scene: Scene, I_bf, M_f, view: View, D_bf=None, settings: Settings | None = None,
+                 background=(0.0, 0.0, 0.0), far=(None, None)):  # fmt: skip
+        import torch
+
+        self.torch, self.scene = torch, scene
+        self.settings = settings or Settings()
+        masks = _masks(M_f)
+        if len(masks) != scene.K:
+            raise ConfigError(f"optimise_placement: {len(masks)} masks for {scene.K} objects")
+        boxes = _regions(masks, self.settings.margin, view.width, view.height)
+        x0, x1 = min(b[0] for b in boxes), max(b[1] for b in boxes)
+        y0, y1 = min(b[2] for b in boxes), max(b[3] for b in boxes)
+        self.view = view.crop(x0, x1, y0, y1)
+        dt = scene.dtype
+        self.target = torch.as_tensor(self.view.slice(np.asarray(I_bf, dtype=np.float64)), dtype=dt)
+        w = np.zeros((scene.K, y1 - y0, x1 - x0))
+        for k, (a, b, c, d) in enumerate(boxes):
+            w[k, c - y0 : d - y0, a - x0 : b - x0] = 1.0
+        self.w = torch.as_tensor(w / w.sum(axis=(1, 2), keepdims=True), dtype=dt)
+        bgimg = np.asarray(background, dtype=np.float64)
+        self.background = self.view.slice(bgimg) if bgimg.ndim == 3 else background
+        self.depth = None
+        self.far = [None if a is None else torch.as_tensor(self.view.slice(a), dtype=dt) for a in far]
+        if D_bf is not None and self.settings.depth_weight > 0:
+            D = self.view.slice(np.asarray(D_bf, dtype=np.float64))
+            wd = np.array([self.view.slice(m) for m in masks], dtype=np.float64) * (D > 0)
+            wd /= np.maximum(wd.sum(axis=(1, 2), keepdims=True), 1.0)
+            self.depth = torch.as_tensor(np.where(D > 0, D, 1.0), dtype=dt)
+            self.wd = torch.as_tensor(wd, dtype=dt)
+
+    def __call__(self, S, P, blur: float = 0.0):
+        rgb, acc, depth = self.scene.render(S, P, self.view, self.background)
+        if self.far[0] is not None:  # G_b's far part composited behind: the full depth
+            depth = (depth * acc + (1 - acc) * self.far[0]) / (acc + (1 - acc) * self.far[1]).clamp_min(1e-12)
+        err = ((_blur(rgb, blur) - _blur(self.target, blur)) ** 2).sum(-1)
+        loss = (self.w * err[None]).sum()
+        if self.depth is not None:
+            rel = ((depth - self.depth) / self.depth) ** 2
+            loss = loss + self.settings.depth_weight * (self.wd * rel[None]).sum()
+        return loss
+
+
+def _baked(G_b, G_f, M_f, view: View, D_bf, st: Settings, background):
+    """(Scene, background image): G_b split at camera depth ``bake_depth`` x the 90th
+    percentile of the masks' depth; the far part is rendered once into the background image
+    (its centres lie behind every object Gaussian's, so in the rasterizer's depth order it
+    composites after all of them: the same image), the near part is rendered with the
+    objects each iteration (it may occlude them, and its tails overlap them)."""
+    if G_b is None or D_bf is None or st.bake_depth <= 0:
+        return Scene(G_b, G_f), (background, None, None)
+    D = np.asarray(D_bf, dtype=np.float64)
+    d = D[np.any(_masks(M_f), axis=0) & (D > 0)]
+    if not len(d):
+        return Scene(G_b, G_f), (background, None, None)
+    z = to_camera(np.asarray(G_b["position"]), view.V)[:, 2]
+    far = z > st.bake_depth * np.percentile(d, 90)
+    if not far.any():
+        return Scene(G_b, G_f), (background, None, None)
+    pick = lambda sel: {k: np.asarray(G_b[k])[sel] for k in SPLAT_KEYS}  # noqa: E731
+    import torch
+
+    with torch.no_grad():
+        rgb, acc, dep = Scene(pick(far), []).render([], np.zeros((0, 3)), view, background)
+    # The far part's alpha-weighted depth sum and alpha, to composite the depth exactly.
+    return Scene(pick(~far), G_f), (rgb.numpy(), (dep * acc).numpy(), acc.numpy())
+
+
+def _resting_y(S, scene: Scene, supports, P_xz_free, heights):
+    """P^y that keeps each resting object on its support: h - S min(G_f^y) (a plane or
+    a fixed point-support height), or the supporting object's top S_j max(G_j^y) + P_j^y."""
+    return [
+        None if supports[k] is None else
+        (S[supports[k]] * float(scene.canonical[supports[k]][:, 1].max()) + P_xz_free[supports[k]][1]
+         if isinstance(supports[k], (int, np.integer)) and not isinstance(supports[k], bool)
+         else heights[k]) - S[k] * float(scene.canonical[k][:, 1].min())
+        for k in range(scene.K)
+    ]  # fmt: skip
+
+
+def optimise_placement(
+    G_b: Mapping[str, np.ndarray] | None,
+    G_f: Sequence[Mapping[str, np.ndarray]],
+    I_bf: np.ndarray,
+    M_f: np.ndarray,
+    camera: Any,
+    S0: Sequence[float],
+    P0: np.ndarray,
+    *,
+    mode: str = "sequential",
+    iters: int | None = None,
+    rtol: float | None = None,
+    D_bf: np.ndarray | None = None,
+    camera_to_physics: np.ndarray | None = None,
+    supports: Sequence[Support] | None = None,
+    settings: Settings | None = None,
+    background=(0.0, 0.0, 0.0),
+) -> Result:
+    """Refine (S, P) of K objects together: argmin ||Î_bf(P, S) - I_bf||², masked per object.
+
+    ``mode``: "sequential" (the paper: S with P fixed, then P with S fixed, per coarse-to-fine
+    round), "joint" (both at once: the ablation), "no_S" (S stays S0) or "no_P" (P stays P0).
+    Adam on log S and on P in units of the object's initial size; a stage stops when the
+    relative loss change stays below ``rtol`` for ``patience`` iterations, or at ``iters``.
+    ``D_bf`` adds the masked depth term (a single view cannot tell S from depth: (S, P) and
+    (l S, c + l (P - c)) render alike, c the camera centre; the depth term and the supports
+    break that).  ``supports[k]`` (a plane height, points, or the index of another object)
+    keeps object k resting on it throughout: its P^y follows S.
+    """
+    import torch
+
+    if mode not in MODES:
+        raise ConfigError(f"optimise_placement: mode must be one of {MODES}, got {mode!r}")
+    st = settings or Settings()
+    if iters is not None:
+        st = Settings(**{**st.__dict__, "iters": int(iters)})
+    if rtol is not None:
+        st = Settings(**{**st.__dict__, "rtol": float(rtol)})
+    view = View.of(camera, camera_to_physics)
+    scene, (background, *far) = _baked(G_b, G_f, M_f, view, D_bf, st, background)
+    obj = Objective(scene, I_bf, M_f, view, D_bf, st, background, far)
+    K = scene.K
+    S0 = np.asarray(S0, dtype=np.float64).reshape(K)
+    P0 = np.asarray(P0, dtype=np.float64).reshape(K, 3)
+    supports = list(supports) if supports is not None else [None] * K
+    heights = [None] * K
+    for k, s in enumerate(supports):
+        if s is not None and not (isinstance(s, (int, np.integer)) and not isinstance(s, bool)):
+            x = S0[k] * scene.canonical[k] + P0[k]
+            heights[k] = support_height(s, x[:, [0, 2]].min(axis=0), x[:, [0, 2]].max(axis=0))
+    logS = torch.tensor(np.log(S0), dtype=scene.dtype, requires_grad=True)
+    unit = torch.tensor(S0[:, None], dtype=scene.dtype)  # P moves in units of the object size
+    dP = torch.zeros((K, 3), dtype=scene.dtype, requires_grad=True)
+    P0_t = torch.tensor(P0, dtype=scene.dtype)
+
+    def params():
+        S = torch.exp(logS)
+        P = P0_t + unit * dP
+        ys = _resting_y(S, scene, supports, P, heights)
+        if any(y is not None for y in ys):
+            P = torch.stack([torch.stack([P[k, 0], ys[k], P[k, 2]]) if ys[k] is not None else P[k]
+                             for k in range(K)])  # fmt: skip
+        return S, P
+
+    plan = {
+        "sequential": [("S",), ("P",)],
+        "joint": [("S", "P")],
+        "no_S": [("P",)],
+        "no_P": [("S",)],
+    }[mode]
+    losses, stage_of, stages, counts = [], [], [], {}
+    for blur in st.blur:
+        for group in plan:
+            name = "+".join(group) + f"@blur{blur:g}"
+            free = ([logS] if "S" in group else []) + ([dP] if "P" in group else [])
+            opt = torch.optim.Adam(free, lr=st.lr)
+            gamma = (st.lr_final / st.lr) ** (1.0 / max(st.iters, 1))
+            sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
+            stages.append(name)
+            quiet, prev, n = 0, None, 0
+            for n in range(1, st.iters + 1):  # noqa: B007 - n is the count after the loop
+                opt.zero_grad()
+                loss = obj(*params(), blur=blur)
+                loss.backward()
+                opt.step()
+                sched.step()
+                val = float(loss)
+                losses.append(val)
+                stage_of.append(len(stages) - 1)
+                if not np.isfinite(val):
+                    raise ConfigError(f"optimise_placement: the loss became {val} in stage {name}")
+                if prev is not None and abs(prev - val) <= st.rtol * max(abs(prev), 1e-30):
+                    quiet += 1
+                    if quiet >= st.patience:
+                        break
+                else:
+                    quiet = 0
+                prev = val
+            counts[name] = n
+    with torch.no_grad():
+        S, P = params()
+    return Result(S.numpy().copy(), P.numpy().copy(), S0, P0, np.array(losses),
+                  np.array(stage_of, dtype=np.int32), stages, counts)  # fmt: skip
+
+
+def placed_splats(G_f: Mapping[str, np.ndarray], S: float, P: np.ndarray) -> dict[str, np.ndarray]:
+    """G_f* = S G_f + P in metric world units (positions and Gaussian scales)."""
+    out = {k: np.asarray(v) for k, v in G_f.items()}
+    out["position"] = S * np.asarray(G_f["position"], dtype=np.float64) + np.asarray(P, dtype=np.float64)
+    out["scale"] = S * np.asarray(G_f["scale"], dtype=np.float64)
+    return out
