@@ -413,6 +413,7 @@ class Settings:
     depth_weight: float = 1.0  # weight of the masked relative-depth term (0: image only)
     margin: float = 0.5  # each object's loss region: its mask box grown by this x its size
     blur: tuple[float, ...] = (2.0, 0.0)  # coarse-to-fine rounds (Gaussian blur std, px)
+    rounds: int = 3  # sequential: at most this many (S, P) rounds per blur level
     bake_depth: float = 1.3  # G_b beyond this x the masks' far depth is pre-rendered (0: never)
 
 
@@ -619,34 +620,46 @@ def optimise_placement(
         "no_P": [("S",)],
     }[mode]
     losses, stage_of, stages, counts = [], [], [], {}
+    # Sequential: rounds of (S, then P) -- block coordinate descent, the first round being the
+    # paper's scheme; later rounds (smaller steps) correct what S absorbed of P's error.
+    rounds = st.rounds if mode == "sequential" else 1
+
+    def run_stage(name: str, free: list, blur: float, lr: float) -> None:
+        opt = torch.optim.Adam(free, lr=lr)
+        gamma = (st.lr_final / st.lr) ** (1.0 / max(st.iters, 1))
+        sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
+        stages.append(name)
+        quiet, prev, n = 0, None, 0
+        for n in range(1, st.iters + 1):  # noqa: B007 - n is the count after the loop
+            opt.zero_grad()
+            loss = obj(*params(), blur=blur)
+            loss.backward()
+            opt.step()
+            sched.step()
+            val = float(loss.detach())
+            losses.append(val)
+            stage_of.append(len(stages) - 1)
+            if not np.isfinite(val):
+                raise ConfigError(f"optimise_placement: the loss became {val} in stage {name}")
+            if prev is not None and abs(prev - val) <= st.rtol * max(abs(prev), 1e-30):
+                quiet += 1
+                if quiet >= st.patience:
+                    break
+            else:
+                quiet = 0
+            prev = val
+        counts[name] = n
+
     for blur in st.blur:
-        for group in plan:
-            name = "+".join(group) + f"@blur{blur:g}"
-            free = ([logS] if "S" in group else []) + ([dP] if "P" in group else [])
-            opt = torch.optim.Adam(free, lr=st.lr)
-            gamma = (st.lr_final / st.lr) ** (1.0 / max(st.iters, 1))
-            sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma)
-            stages.append(name)
-            quiet, prev, n = 0, None, 0
-            for n in range(1, st.iters + 1):  # noqa: B007 - n is the count after the loop
-                opt.zero_grad()
-                loss = obj(*params(), blur=blur)
-                loss.backward()
-                opt.step()
-                sched.step()
-                val = float(loss)
-                losses.append(val)
-                stage_of.append(len(stages) - 1)
-                if not np.isfinite(val):
-                    raise ConfigError(f"optimise_placement: the loss became {val} in stage {name}")
-                if prev is not None and abs(prev - val) <= st.rtol * max(abs(prev), 1e-30):
-                    quiet += 1
-                    if quiet >= st.patience:
-                        break
-                else:
-                    quiet = 0
-                prev = val
-            counts[name] = n
+        for r in range(rounds):
+            start = len(losses)
+            for group in plan:
+                name = "+".join(group) + f"@blur{blur:g}" + (f"#{r + 1}" if rounds > 1 else "")
+                free = ([logS] if "S" in group else []) + ([dP] if "P" in group else [])
+                run_stage(name, free, blur, st.lr * 0.5**r)
+            first, last = losses[start], losses[-1]
+            if abs(first - last) <= 10 * st.rtol * max(abs(first), 1e-30):
+                break  # a round that changed nothing: this level has converged
     with torch.no_grad():
         S, P = params()
     return Result(S.numpy().copy(), P.numpy().copy(), S0, P0, np.array(losses),

@@ -149,13 +149,14 @@ def random_scene(
     gaussians: int = 600,
     p_floating: float = 0.3,
     min_pixels: int = 40,
+    n_ground: int = 28,
 ) -> PlacementScene:
     """A random scene of ``n_objects`` primitives of random size (S in [0.18, 0.4] m) and
     position on (or, with probability ``p_floating``, above) the ground, all visible."""
     rng = np.random.default_rng(seed)
     cam = reference_camera(width, height, 50.0, (rng.uniform(-0.15, 0.15), 1.0, 2.2),
                            rng.uniform(22.0, 30.0))  # fmt: skip
-    G_b = background_splats(seed)
+    G_b = background_splats(seed, n_ground)
     for _attempt in range(200):
         kinds = list(rng.choice(KINDS, n_objects))
         G_f = [primitive(k, gaussians, rng, dims=rng.uniform(0.5, 1.0, 3)) for k in kinds]
