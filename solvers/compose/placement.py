@@ -190,11 +190,18 @@ def frustum_scale(
     return room / half
 
 
-def camera_extents(points: np.ndarray, V: np.ndarray) -> np.ndarray:
+FOOTPRINT = 1.5  # overlapping surface Gaussians reach alpha 1/2 about 1.5 sigma beyond the outer centres
+
+
+def camera_extents(points: np.ndarray, V: np.ndarray, scales: np.ndarray | None = None) -> np.ndarray:
     """(dG^x, dG^y, dG^z): extents of canonical points along the camera's axes (rotation
-    only: the paper's G_f axes are the camera's)."""
+    only: the paper's G_f axes are the camera's).  With ``scales``, each Gaussian counts out
+    to FOOTPRINT sigma (its largest axis): the extent of the silhouette a mask sees."""
     pc = np.asarray(points, dtype=np.float64) @ V[:3, :3].T
-    return np.ptp(pc, axis=0)
+    if scales is None:
+        return np.ptp(pc, axis=0)
+    r = FOOTPRINT * np.asarray(scales, dtype=np.float64).max(axis=1, keepdims=True)
+    return (pc + r).max(axis=0) - (pc - r).min(axis=0)
 
 
 def init_placement(
@@ -211,9 +218,10 @@ def init_placement(
     """(S0 (K,), P0 (K, 3)): the initialisation of every object, in the physics frame.
 
     - P from the centroid depth (:func:`init_P`), S from :func:`frustum_scale` at that depth.
-    - ``bounds``: "image" is the paper's frustum (S is then an upper bound: the object would
-      touch the nearest image edge); "mask" (default) uses the mask's bounding box, which
-      gives the object its silhouette's size.
+    - ``bounds``: "image" is the paper's frustum formula (S is then an upper bound: the
+      object would touch the nearest image edge); "mask" (default) sizes the silhouette to
+      the mask's bounding box: S = z min(w_u / (f_x dG^x), w_v / (f_y dG^y)), w the box's
+      width and height in pixels and dG the extents with each Gaussian's footprint.
     - ``surface_offset``: the depth at the centroid is the object's visible front surface,
       its centre lies S dG^z / 2 further along the ray; both S and the depth scale with the
       slice's depth z, so z = d / (1 - a dG^z / 2) with S = a z (exact for the linear model).
@@ -230,8 +238,15 @@ def init_placement(
     for k, (g, m) in enumerate(zip(G_f, masks)):
         r, c, d = centroid_depth(m, D_bf)
         ext = camera_extents(g["position"], V)
-        b = image_bounds(camera) if bounds == "image" else mask_bounds(m)
-        a = frustum_scale(ext[:2], backproject(c, r, 1.0, intr), camera, b)  # S per unit depth
+        if bounds == "image":  # the paper: G_f's coordinates inside the image's frustum
+            a = frustum_scale(ext[:2], backproject(c, r, 1.0, intr), camera)  # S per unit depth
+        else:
+            # The largest silhouette (splat footprints included) that fits the mask's box: per
+            # axis the box's width at unit depth over G_f's extent, the smaller of the two
+            # (the paper's "largest feasible scale", with the mask's box for the image's).
+            sil = camera_extents(g["position"], V, g["scale"])
+            u0, u1, v0, v1 = mask_bounds(m)
+            a = min((u1 - u0) / intr[0] / sil[0], (v1 - v0) / intr[1] / sil[1])
         z = d
         if surface_offset and bounds == "mask" and a * ext[2] / 2 < 0.9:
             z = d / (1.0 - a * ext[2] / 2)

@@ -1,0 +1,139 @@
+"""Stage III placement numerics: initialisation, frustum formula, snapping, gradients, refinement.
+
+Each composite is rendered by the differentiable rasterizer from canonical G_f placed at a
+known (S, P) over a procedural G_b; the estimator sees only I_bf, D_bf, M_f and the canonical
+G_f.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from solvers.compose import placement as PL
+
+FAST = PL.Settings(iters=30, blur=(2.0, 0.0), rounds=3)
+
+
+def size(sc, k):
+    """The object's largest metric extent (canonical extent 1 times S)."""
+    return sc.S[k] * np.ptp(sc.G_f[k]["position"], axis=0).max()
+
+
+def test_frustum_formula_against_a_hand_computed_case():
+    # 100 x 80 px, f = 100, principal point at the centre (49.5, 39.5): at z = 2 the slice's
+    # edges are x = +-(50 / 100) * 2 = +-1.0 and y = +-(40 / 100) * 2 = +-0.8.
+    cam = {"fx": 100.0, "fy": 100.0, "cx": 49.5, "cy": 39.5, "width": 100, "height": 80}
+    # P = (0.3, -0.2, 2): room x = min(1.3, 0.7) = 0.7, y = min(0.6, 1.0) = 0.6 -> 0.6;
+    # G_f extents (0.8, 0.5): half of the larger is 0.4 -> S = 0.6 / 0.4 = 1.5.
+    assert PL.frustum_scale((0.8, 0.5), (0.3, -0.2, 2.0), cam) == pytest.approx(1.5, rel=1e-12)
+    # A mask box of columns 60..69 (edges 59.5, 69.5) and rows 30..49 (29.5, 49.5) at z = 1:
+    # x in [0.1, 0.2], y in [-0.1, 0.1]; P = (0.16, 0.0, 1): room min(0.06, 0.04, 0.1, 0.1) = 0.04.
+    b = (59.5, 69.5, 29.5, 49.5)
+    assert PL.frustum_scale((1.0, 0.6), (0.16, 0.0, 1.0), cam, b) == pytest.approx(0.08, rel=1e-12)
+    with pytest.raises(ValueError, match="outside the frustum"):
+        PL.frustum_scale((1.0, 1.0), (5.0, 0.0, 1.0), cam)
+
+
+def test_init_P_back_projects_the_centroid_in_the_physics_frame():
+    # A camera 2 m up the physics y axis looking down -y: camera x = physics x, camera y =
+    # physics z, camera z = -physics y (a rotation about x by +90 degrees, then the shift).
+    cam = {"fx": 50.0, "fy": 50.0, "cx": 15.5, "cy": 11.5, "width": 32, "height": 24}
+    T = np.eye(4)  # camera -> physics
+    T[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]
+    T[:3, 3] = [0.0, 2.0, 0.0]
+    M = np.zeros((24, 32), np.uint8)
+    M[4:9, 20:27] = 1  # centroid (row 6, col 23)
+    D = np.full((24, 32), 1.5)
+    P = PL.init_P(M, D, cam, T)
+    pc = np.array([(23 - 15.5) / 50 * 1.5, (6 - 11.5) / 50 * 1.5, 1.5])  # the paper's P
+    np.testing.assert_allclose(P, T[:3, :3] @ pc + T[:3, 3], atol=1e-12)
+    assert P[1] == pytest.approx(0.5)  # 1.5 m below a camera at 2 m
+    # A ring: the centroid pixel is not the object's; the nearest mask pixel's depth is used.
+    R = np.zeros((24, 32), np.uint8)
+    R[4:15, 4:15] = 1
+    R[6:13, 6:13] = 0
+    D2 = np.where(R > 0, 1.2, 9.0)
+    assert PL.to_camera(PL.init_P(R, D2, cam, T), PL.physics_to_camera(cam, T))[2] == pytest.approx(1.2)
+
+
+def test_snapping_puts_the_lowest_gaussian_on_the_table_within_1mm():
+    from solvers.compose.validation import plane, primitive
+
+    g = primitive("box", 300, np.random.default_rng(0), dims=(1.0, 0.5, 0.7))
+    table = plane((0.0, 0.74, 0.0), (0, 2), (1.2, 0.8), (24, 16), 0)  # a table top at 0.74 m
+    P0 = np.array([0.1, 1.3, -0.05])  # floating 0.4 m above it
+    for support in (0.74, table["position"]):
+        P = PL.snap_to_support(P0, 0.3, g["position"], support)
+        lowest = (0.3 * g["position"] + P)[:, 1].min()
+        surface = 0.74 if np.ndim(support) == 0 else table["position"][:, 1].max()
+        assert abs(lowest - surface) < 1e-3
+        np.testing.assert_array_equal(P[[0, 2]], P0[[0, 2]])  # only the height moves
+    # An object pushed into the table is lifted out of it (no interpenetration).
+    P = PL.snap_to_support(np.array([0.1, 0.5, 0.0]), 0.3, g["position"], 0.74)
+    assert abs((0.3 * g["position"] + P)[:, 1].min() - 0.74) < 1e-3
+    with pytest.raises(ValueError, match="footprint"):
+        PL.snap_to_support(np.array([5.0, 1.0, 5.0]), 0.3, g["position"], table["position"])
+
+
+def test_initialisation_alone_within_15_percent():
+    """Balls at 128 x 96 px (20-25 px across; at 10 px one pixel of mask is 10 %): resting on
+    the ground, and floating beside a box.  (The box itself starts 21 % small: its mask box
+    is foreshortened; docs/compose.md reports the init over all benchmark scenes.)"""
+    from tests.placement.conftest import ball_scene, two_scene
+
+    for sc, balls in ((ball_scene(width=128, height=96), [0]), (two_scene(width=128, height=96), [1])):
+        S0, P0 = PL.init_placement(sc.G_f, sc.M_f, sc.D_bf, sc.camera, supports=sc.supports)
+        for k in balls:
+            assert abs(S0[k] / sc.S[k] - 1) < 0.15, (k, S0, sc.S)
+            assert np.linalg.norm(P0[k] - sc.P[k]) < 0.15 * size(sc, k), (k, P0, sc.P)
+        # The resting object is snapped: its lowest Gaussian on the ground.
+        for k, s in enumerate(sc.supports):
+            if s is not None:
+                assert abs((S0[k] * sc.G_f[k]["position"] + P0[k])[:, 1].min() - s) < 1e-9
+
+
+def test_loss_gradient_matches_finite_differences(one_ball):
+    sc = one_ball
+    view = PL.View.of(sc.camera)
+    scene, (bg, *far) = PL._baked(sc.G_b, sc.G_f, sc.M_f, view, sc.D_bf, PL.Settings(), sc.background)
+    obj = PL.Objective(scene, sc.I_bf, sc.M_f, view, sc.D_bf, PL.Settings(), bg, far)
+    S = torch.tensor(sc.S * 1.07, dtype=torch.float64, requires_grad=True)
+    P = torch.tensor(sc.P + [0.02, 0.01, -0.03], dtype=torch.float64, requires_grad=True)
+    obj(S, P, blur=1.0).backward()
+    g = np.concatenate([S.grad.numpy(), P.grad.numpy().ravel()])
+    x0 = np.concatenate([S.detach().numpy(), P.detach().numpy().ravel()])
+
+    def f(x):
+        with torch.no_grad():
+            return float(obj(torch.tensor(x[:1]), torch.tensor(x[1:].reshape(1, 3)), blur=1.0))
+
+    h = 1e-6
+    fd = np.array([(f(x0 + h * e) - f(x0 - h * e)) / (2 * h) for e in np.eye(4)])
+    np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-3 * np.abs(fd).max())
+
+
+def test_refinement_recovers_S_within_2_percent_and_P_within_1_percent_of_depth(two_objects):
+    sc = two_objects
+    S0, P0 = PL.init_placement(sc.G_f, sc.M_f, sc.D_bf, sc.camera, supports=sc.supports)
+    r = PL.optimise_placement(sc.G_b, sc.G_f, sc.I_bf, sc.M_f, sc.camera, S0, P0, D_bf=sc.D_bf,
+                              supports=sc.supports, settings=FAST, background=sc.background)  # fmt: skip
+    depth = PL.to_camera(sc.P, sc.camera["world_to_camera"])[:, 2]
+    assert np.all(np.abs(r.S / sc.S - 1) < 0.02), (r.S, sc.S)
+    assert np.all(np.linalg.norm(r.P - sc.P, axis=1) < 0.01 * depth), (r.P, sc.P)
+    # The loss history is stored, starts at the initial error and ends far below it.
+    assert len(r.loss) == sum(r.iterations.values()) and r.loss[-1] < 0.05 * r.loss[0]
+    assert r.stages[0].startswith("S@") and r.stages[1].startswith("P@")  # S first, then P
+
+
+def test_a_wrong_start_is_recovered(one_ball):
+    """S x 2 and P 20 cm off (across and in depth): the coarse-to-fine rounds bring it back."""
+    sc = one_ball
+    P_wrong = sc.P + np.array([0.12, 0.0, 0.16])
+    r = PL.optimise_placement(sc.G_b, sc.G_f, sc.I_bf, sc.M_f, sc.camera, 2 * sc.S, P_wrong,
+                              D_bf=sc.D_bf, supports=sc.supports, settings=FAST,
+                              background=sc.background)  # fmt: skip
+    depth = PL.to_camera(sc.P, sc.camera["world_to_camera"])[:, 2]
+    assert abs(r.S[0] / sc.S[0] - 1) < 0.02, r.S
+    assert np.linalg.norm(r.P[0] - sc.P[0]) < 0.01 * depth[0], r.P
