@@ -78,7 +78,9 @@ def foreground_objects(lift_fg: xr.Dataset, objects: list[str]) -> list[dict[str
     indexes into its ``object`` coordinate)."""
     owner = lift_fg["gaussian_object"].values
     if owner.dtype.kind in "iu":
-        names = [str(n) for n in lift_fg["object"].values] if "object" in lift_fg.coords else objects
+        names = (
+            [str(n) for n in lift_fg["object"].values] if "object" in lift_fg.coords else objects
+        )
         owner = np.array([names[i] for i in owner])
     owner = owner.astype(str)
     out = []
@@ -100,7 +102,9 @@ def supports_of(objects: list[str], plan_objects: dict | None, ground: float | N
             out.append(None)
         elif on == "ground":
             if ground is None:
-                raise ConfigError(f"place: object {n!r} rests on the ground, but lift_background has no ground plane")
+                raise ConfigError(
+                    f"place: object {n!r} rests on the ground, but lift_background has no ground plane"
+                )
             out.append(ground)
         elif on in objects and on != n:
             out.append(objects.index(on))
@@ -140,9 +144,15 @@ def place(
     G_b = _splats(lift_background)
     G_f = foreground_objects(lift_foreground, objects)
     names = [str(n) for n in segment["object"].values]
-    M_f = np.stack([segment["M_f"].sel(object=n).values for n in objects]) if set(objects) <= set(names) else None
+    M_f = (
+        np.stack([segment["M_f"].sel(object=n).values for n in objects])
+        if set(objects) <= set(names)
+        else None
+    )
     if M_f is None:
-        raise ConfigError(f"place: segment's masks are of {names}, the scene's objects are {objects}")
+        raise ConfigError(
+            f"place: segment's masks are of {names}, the scene's objects are {objects}"
+        )
     D_bf = depth["D_bf"].values
     I_bf = composite_image["I_bf"].values
     supports = supports_of(objects, plan_objects, ground_height(bg_meta))
@@ -165,8 +175,16 @@ def place(
     mse = float(np.mean((rgb - I_bf) ** 2))
     ds = xr.Dataset(
         {
-            "S": (("object",), res.S, {"units": "m", "long_name": "scale (canonical extent 1 -> metres)"}),
-            "P": (("object", "xyz"), res.P, {"units": "m", "long_name": "centre in the physics frame"}),
+            "S": (
+                ("object",),
+                res.S,
+                {"units": "m", "long_name": "scale (canonical extent 1 -> metres)"},
+            ),
+            "P": (
+                ("object", "xyz"),
+                res.P,
+                {"units": "m", "long_name": "centre in the physics frame"},
+            ),
             "S0": (("object",), res.S0, {"units": "m"}),
             "P0": (("object", "xyz"), res.P0, {"units": "m"}),
             "loss": (("iteration",), res.loss),
@@ -175,12 +193,21 @@ def place(
             "reference_alpha": (("y", "x"), alpha.astype(np.float32)),
             "reference_depth": (("y", "x"), dep.astype(np.float32), {"units": "m"}),
             "reference_visibility": (("object", "y", "x"), vis.astype(np.float32)),
-            **{k: (("gaussian",) + (() if k == "opacity" else (_dim(k),)),
-                   np.concatenate([g[k] for g in placed])) for k in SPLAT_KEYS},  # fmt: skip
+            **{
+                k: (
+                    ("gaussian",) + (() if k == "opacity" else (_dim(k),)),
+                    np.concatenate([g[k] for g in placed]),
+                )
+                for k in SPLAT_KEYS
+            },  # fmt: skip
             "gaussian_object": (("gaussian",), owner.astype(np.int32)),
         },
-        coords={"object": list(objects), "xyz": ["x", "y", "z"], "quat": ["w", "x", "y", "z"],
-                "rgb": ["r", "g", "b"]},  # fmt: skip
+        coords={
+            "object": list(objects),
+            "xyz": ["x", "y", "z"],
+            "quat": ["w", "x", "y", "z"],
+            "rgb": ["r", "g", "b"],
+        },  # fmt: skip
     )
     ds["position"].attrs["units"] = "m"
     ds["scale"].attrs["units"] = "m"

@@ -564,7 +564,17 @@ def _settings(c: _Checker, v: Any, path: tuple) -> dict[str, dict[str, Any]]:
             if k not in keys:
                 continue
             ref = P.PRESETS["standard"][section][k]
-            x = c.number(sd, k, sp, integer=isinstance(ref, int), gt=0)
+            if isinstance(ref, str):  # place.mode
+                x = c.choice(sd, k, sp, ("sequential", "joint", "no_S", "no_P"))
+            elif isinstance(ref, list):  # place.blur: coarse-to-fine levels in px
+                x = c.vector(
+                    sd, k, sp, len(sd[k]) if isinstance(sd[k], list) else len(ref), lo=0.0, hi=100.0
+                )
+                x = list(x) if x is not None else None
+            elif k == "depth_weight":
+                x = c.number(sd, k, sp, ge=0)
+            else:
+                x = c.number(sd, k, sp, integer=isinstance(ref, int), gt=0)
             if x is not None:
                 out[section][k] = x
     return out

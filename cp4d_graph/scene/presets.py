@@ -27,6 +27,11 @@ render
 background (set by the *simulate* preset: the background is built by ``compose``, and a
 render-preset change must recompute only ``render``)
   ``ground_gaussians_per_axis``: ground-plane Gaussians per side.  ``sky_gaussians``.
+place (Stage III composition, ``nodes/place.py``; text-driven scenes)
+  ``mode``: sequential | joint | no_S | no_P.  ``iters``: Adam iterations per stage at most.
+  ``rtol``: a stage stops when the relative loss change stays below it for ``patience``
+  iterations.  ``rounds``: sequential (S, P) rounds per blur level.  ``blur``: the
+  coarse-to-fine levels (px).  ``depth_weight``: the masked depth term (0: image only).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ import copy
 from typing import Any
 
 PRESET_NAMES = ("draft", "standard", "high")
-SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background")
+SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background", "place")
 # Which part of `preset:` sets each section.
 SECTION_PRESET = {
     "lift": "simulate",
@@ -44,6 +49,7 @@ SECTION_PRESET = {
     "rigid": "simulate",
     "render": "render",
     "background": "simulate",
+    "place": "simulate",
 }
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
@@ -56,6 +62,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 16, "iterations": 8},
         "render": {"resolution_scale": 0.5, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 48, "sky_gaussians": 600},
+        "place": {"mode": "sequential", "iters": 30, "rtol": 1e-4, "patience": 8, "rounds": 3,
+                  "blur": [2.0, 0.0], "depth_weight": 1.0},
     },
     "standard": {
         "lift": {"gaussians_per_object": 6000},
@@ -64,6 +72,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 16, "iterations": 12},
         "render": {"resolution_scale": 1.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 96, "sky_gaussians": 2000},
+        "place": {"mode": "sequential", "iters": 60, "rtol": 1e-4, "patience": 8, "rounds": 3,
+                  "blur": [2.0, 0.0], "depth_weight": 1.0},
     },
     "high": {
         "lift": {"gaussians_per_object": 20000},
@@ -72,6 +82,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "rigid": {"substeps": 32, "iterations": 20},
         "render": {"resolution_scale": 2.0, "frame_stride": 1},
         "background": {"ground_gaussians_per_axis": 192, "sky_gaussians": 5000},
+        "place": {"mode": "sequential", "iters": 150, "rtol": 1e-5, "patience": 8, "rounds": 4,
+                  "blur": [4.0, 2.0, 0.0], "depth_weight": 1.0},
     },
 }  # fmt: skip
 

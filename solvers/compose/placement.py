@@ -190,10 +190,14 @@ def frustum_scale(
     return room / half
 
 
-FOOTPRINT = 1.5  # overlapping surface Gaussians reach alpha 1/2 about 1.5 sigma beyond the outer centres
+FOOTPRINT = (
+    1.5  # overlapping surface Gaussians reach alpha 1/2 about 1.5 sigma beyond the outer centres
+)
 
 
-def camera_extents(points: np.ndarray, V: np.ndarray, scales: np.ndarray | None = None) -> np.ndarray:
+def camera_extents(
+    points: np.ndarray, V: np.ndarray, scales: np.ndarray | None = None
+) -> np.ndarray:
     """(dG^x, dG^y, dG^z): extents of canonical points along the camera's axes (rotation
     only: the paper's G_f axes are the camera's).  With ``scales``, each Gaussian counts out
     to FOOTPRINT sigma (its largest axis): the extent of the silhouette a mask sees."""
@@ -359,7 +363,10 @@ class Scene:
         ids = ([np.full(len(G_b["position"]), -1)] if G_b is not None else []) + [
             np.full(len(g["position"]), k) for k, g in enumerate(G_f)
         ]
-        cat = {k: np.concatenate([np.asarray(p[k], dtype=np.float64) for p in parts]) for k in SPLAT_KEYS}
+        cat = {
+            k: np.concatenate([np.asarray(p[k], dtype=np.float64) for p in parts])
+            for k in SPLAT_KEYS
+        }
         cat["opacity"] = cat["opacity"].reshape(-1)
         self.t = {k: torch.as_tensor(v, dtype=self.dtype) for k, v in cat.items()}
         self.ids = np.concatenate(ids)
@@ -507,7 +514,9 @@ class Objective:
         bgimg = np.asarray(background, dtype=np.float64)
         self.background = self.view.slice(bgimg) if bgimg.ndim == 3 else background
         self.depth = None
-        self.far = [None if a is None else torch.as_tensor(self.view.slice(a), dtype=dt) for a in far]
+        self.far = [
+            None if a is None else torch.as_tensor(self.view.slice(a), dtype=dt) for a in far
+        ]
         if D_bf is not None and self.settings.depth_weight > 0:
             D = self.view.slice(np.asarray(D_bf, dtype=np.float64))
             wd = np.array([self.view.slice(m) for m in masks], dtype=np.float64) * (D > 0)
@@ -518,7 +527,9 @@ class Objective:
     def __call__(self, S, P, blur: float = 0.0):
         rgb, acc, depth = self.scene.render(S, P, self.view, self.background)
         if self.far[0] is not None:  # G_b's far part composited behind: the full depth
-            depth = (depth * acc + (1 - acc) * self.far[0]) / (acc + (1 - acc) * self.far[1]).clamp_min(1e-12)
+            depth = (depth * acc + (1 - acc) * self.far[0]) / (
+                acc + (1 - acc) * self.far[1]
+            ).clamp_min(1e-12)
         err = ((_blur(rgb, blur) - _blur(self.target, blur)) ** 2).sum(-1)
         loss = (self.w * err[None]).sum()
         if self.depth is not None:
@@ -684,6 +695,8 @@ def optimise_placement(
 def placed_splats(G_f: Mapping[str, np.ndarray], S: float, P: np.ndarray) -> dict[str, np.ndarray]:
     """G_f* = S G_f + P in metric world units (positions and Gaussian scales)."""
     out = {k: np.asarray(v) for k, v in G_f.items()}
-    out["position"] = S * np.asarray(G_f["position"], dtype=np.float64) + np.asarray(P, dtype=np.float64)
+    out["position"] = S * np.asarray(G_f["position"], dtype=np.float64) + np.asarray(
+        P, dtype=np.float64
+    )
     out["scale"] = S * np.asarray(G_f["scale"], dtype=np.float64)
     return out

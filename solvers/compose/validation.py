@@ -51,10 +51,16 @@ def primitive(kind: str, n: int, rng: np.random.Generator, dims=None) -> dict[st
             area = 2 * (d[0] * d[1] + d[1] * d[2] + d[0] * d[2])
         elif kind == "cylinder":
             rad, h = 0.5 * d[0], d[1]
-            side = rng.uniform(0, 1, n) < (2 * np.pi * rad * h) / (2 * np.pi * rad * h + 2 * np.pi * rad**2)
+            side = rng.uniform(0, 1, n) < (2 * np.pi * rad * h) / (
+                2 * np.pi * rad * h + 2 * np.pi * rad**2
+            )
             th = rng.uniform(0, 2 * np.pi, n)
             rr = np.where(side, rad, rad * np.sqrt(rng.uniform(0, 1, n)))
-            yy = np.where(side, rng.uniform(-h / 2, h / 2, n), np.where(rng.uniform(0, 1, n) < 0.5, -h / 2, h / 2))
+            yy = np.where(
+                side,
+                rng.uniform(-h / 2, h / 2, n),
+                np.where(rng.uniform(0, 1, n) < 0.5, -h / 2, h / 2),
+            )
             x = np.stack([rr * np.cos(th), yy, rr * np.sin(th)], axis=1)
             area = 2 * np.pi * rad * h + 2 * np.pi * rad**2
         else:
@@ -72,7 +78,9 @@ def primitive(kind: str, n: int, rng: np.random.Generator, dims=None) -> dict[st
     }
 
 
-def plane(center, axes: tuple[int, int], size: tuple[float, float], n: tuple[int, int], seed: int) -> dict:
+def plane(
+    center, axes: tuple[int, int], size: tuple[float, float], n: tuple[int, int], seed: int
+) -> dict:
     """Flat Gaussians tiling an axis-aligned rectangle in the plane of ``axes`` (indices of
     x, y, z) centred at ``center``, thin along the third axis; a checker texture with noise."""
     rng = np.random.default_rng(seed)
@@ -170,9 +178,13 @@ def random_scene(
         for k in range(n_objects):
             lift = rng.uniform(0.05, 0.3) if floating[k] else 0.0
             P[k] = (xz[k, 0], lift - S[k] * G_f[k]["position"][:, 1].min(), xz[k, 1])
-        rgb, _, depth, vis = render_composite(G_b, G_f, S, P, cam, background=PlacementScene.background)
+        rgb, _, depth, vis = render_composite(
+            G_b, G_f, S, P, cam, background=PlacementScene.background
+        )
         M = vis > 0.5
         if (M.sum(axis=(1, 2)) >= min_pixels).all():
             supports = [None if f else 0.0 for f in floating]
-            return PlacementScene(G_b, G_f, S, P, cam, rgb, depth, M.astype(np.uint8), supports, kinds)
+            return PlacementScene(
+                G_b, G_f, S, P, cam, rgb, depth, M.astype(np.uint8), supports, kinds
+            )
     raise RuntimeError(f"random_scene({seed}): no visible arrangement found")

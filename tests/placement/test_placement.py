@@ -55,7 +55,9 @@ def test_init_P_back_projects_the_centroid_in_the_physics_frame():
     R[4:15, 4:15] = 1
     R[6:13, 6:13] = 0
     D2 = np.where(R > 0, 1.2, 9.0)
-    assert PL.to_camera(PL.init_P(R, D2, cam, T), PL.physics_to_camera(cam, T))[2] == pytest.approx(1.2)
+    assert PL.to_camera(PL.init_P(R, D2, cam, T), PL.physics_to_camera(cam, T))[2] == pytest.approx(
+        1.2
+    )
 
 
 def test_snapping_puts_the_lowest_gaussian_on_the_table_within_1mm():
@@ -83,7 +85,10 @@ def test_initialisation_alone_within_15_percent():
     is foreshortened; docs/compose.md reports the init over all benchmark scenes.)"""
     from tests.placement.conftest import ball_scene, two_scene
 
-    for sc, balls in ((ball_scene(width=128, height=96), [0]), (two_scene(width=128, height=96), [1])):
+    for sc, balls in (
+        (ball_scene(width=128, height=96), [0]),
+        (two_scene(width=128, height=96), [1]),
+    ):
         S0, P0 = PL.init_placement(sc.G_f, sc.M_f, sc.D_bf, sc.camera, supports=sc.supports)
         for k in balls:
             assert abs(S0[k] / sc.S[k] - 1) < 0.15, (k, S0, sc.S)
@@ -97,7 +102,9 @@ def test_initialisation_alone_within_15_percent():
 def test_loss_gradient_matches_finite_differences(one_ball):
     sc = one_ball
     view = PL.View.of(sc.camera)
-    scene, (bg, *far) = PL._baked(sc.G_b, sc.G_f, sc.M_f, view, sc.D_bf, PL.Settings(), sc.background)
+    scene, (bg, *far) = PL._baked(
+        sc.G_b, sc.G_f, sc.M_f, view, sc.D_bf, PL.Settings(), sc.background
+    )
     obj = PL.Objective(scene, sc.I_bf, sc.M_f, view, sc.D_bf, PL.Settings(), bg, far)
     S = torch.tensor(sc.S * 1.07, dtype=torch.float64, requires_grad=True)
     P = torch.tensor(sc.P + [0.02, 0.01, -0.03], dtype=torch.float64, requires_grad=True)

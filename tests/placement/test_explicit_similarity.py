@@ -1,0 +1,65 @@
+"""A scene file's explicit ``similarity:`` places the object *before* simulation.
+
+Applied to a simulated trajectory (the old compose), a similarity scales space but not time:
+a ball scaled by S falls with S g.  Placed first, the ball is simulated at its placed size
+and height, under g.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*does not have a Zarr V3 specification")
+
+SCENE = """
+name: scaled_drop
+duration: 0.8
+fps: 60
+preset: draft
+ground: {height: 0.0, restitution: 0.0, friction: 0.5}
+objects:
+  - name: ball
+    shape: {sphere: {radius: 0.1}}
+    position: [0, 1.0, 0]
+    similarity: {scale: 2.0, translation: [0.0, 1.0, 0.0]}
+    material: {kind: rigid, density: 500, restitution: 0.0}
+cameras:
+  reference: {position: [0, 1.5, 4], look_at: [0, 1, 0], width: 64, height: 48}
+  orbit: null
+"""
+
+
+def test_a_similarity_scaled_ball_falls_under_g_from_its_placed_height(tmp_path):
+    from cp4d_graph import build, open_scene
+    from cp4d_graph.scene import load_scene
+    from nodes.pipeline import PIPELINE
+
+    path = tmp_path / "scaled_drop.yaml"
+    path.write_text(SCENE)
+    placed = load_scene(path).objects[0]
+    assert placed.shape.radius == pytest.approx(0.2) and placed.position == (0.0, 2.0, 0.0)
+    scene = PIPELINE.load_scene(path.resolve(), {}, {})
+    report = build(PIPELINE, [scene], str(tmp_path / "store"), until=["compose"], progress=False)
+    assert report.ok, report.records
+    arts = open_scene(str(tmp_path / "store"), "scaled_drop")
+    sim, lift = arts["simulate"], arts["lift"]
+    # The physics ran on the placed ball: radius 0.2 m (mass of that ball), centre at 2 m.
+    assert np.linalg.norm(lift["position"].values, axis=1).max() == pytest.approx(0.2, rel=0.02)
+    assert float(sim["mass"].sel(object="ball")) == pytest.approx(
+        500 * 4 / 3 * math.pi * 0.2**3, rel=1e-6
+    )
+    t = sim["time"].values
+    y = sim["com"].sel(object="ball", xyz="y").values
+    assert y[0] == pytest.approx(2.0)
+    g, r, h = 9.81, 0.2, 2.0
+    t_hit = math.sqrt(2 * (h - r) / g)  # 0.606 s; a trajectory scaled after simulation: 0.428 s
+    free = t < t_hit - 2 / 60
+    # Semi-implicit Euler at dt = 1/960 s lags by g t dt / 2 < 4 mm; S g would be 0.9 m off.
+    np.testing.assert_allclose(y[free], h - 0.5 * g * t[free] ** 2, atol=4e-3)
+    landed = t[np.flatnonzero(y <= r + 2e-3)[0]]
+    assert abs(landed - t_hit) <= 1.5 / 60
+    # compose only assembles: no transform of the simulated object is stored or applied.
+    assert not any(v.startswith("similarity") for v in arts["compose"].data_vars)
