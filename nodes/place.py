@@ -6,8 +6,10 @@ camera-to-physics transform and the ground plane; ``lift_foreground``: each obje
 its canonical frame; ``composite_image``: I_bf and the reference camera):
 
 1. P0 = Phi(D_bf[centroid(M_f)]) moved from the visible surface to the object's centre, S0
-   from the frustum formula (``solvers.compose.init_placement``); objects the plan says
-   rest on something (``plan.objects.<name>.motion.rest_on``) are snapped onto it;
+   from the frustum formula (``solvers.compose.init_placement``); objects that rest on
+   something (``placement.rest_on.<name>``: "ground" | <object> | null, the plan's
+   ``motion.rest_on`` copied there so that a motion edit leaves this node's key alone)
+   are snapped onto it;
 2. (S, P) = argmin ||Î_bf(P, S) - I_bf||² (+ the masked depth term), sequentially S then P
    (``settings.place.mode``), all objects together, occlusion by the rasterizer.
 
@@ -24,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cp4d_graph.contract import Artifact, node
+from cp4d_graph.contract import Artifact, node, param
 from solvers.errors import ConfigError
 
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
@@ -92,25 +94,25 @@ def foreground_objects(lift_fg: xr.Dataset, objects: list[str]) -> list[dict[str
     return out
 
 
-def supports_of(objects: list[str], plan_objects: dict | None, ground: float | None) -> list:
-    """Per object what it rests on: the ground's height, another object's index, or None."""
+def supports_of(objects: list[str], rest_on: dict | None, ground: float | None) -> list:
+    """Per object what it rests on (``rest_on[name]``: "ground", another object or None):
+    the ground's height, that object's index, or None."""
     out: list[Any] = []
     for n in objects:
-        motion = ((plan_objects or {}).get(n) or {}).get("motion") or {}
-        on = motion.get("rest_on")
+        on = (rest_on or {}).get(n)
         if on is None:
             out.append(None)
         elif on == "ground":
             if ground is None:
                 raise ConfigError(
-                    f"place: object {n!r} rests on the ground, but lift_background has no ground plane"
+                    f"place: placement.rest_on.{n} = 'ground', but lift_background's meta has no ground plane"
                 )
             out.append(ground)
         elif on in objects and on != n:
             out.append(objects.index(on))
         else:
             raise ConfigError(
-                f"place: plan.objects.{n}.motion.rest_on = {on!r}: not 'ground', null or another object "
+                f"place: placement.rest_on.{n} = {on!r}: use 'ground', null or another object "
                 f"({', '.join(o for o in objects if o != n)})"
             )
     return out
@@ -119,7 +121,11 @@ def supports_of(objects: list[str], plan_objects: dict | None, ground: float | N
 @node(
     "place",
     version=VERSION,
-    params={"objects": "objects", "plan_objects": "plan.objects", "settings": "settings.place"},
+    params={
+        "objects": "objects",
+        "rest_on": param("placement.rest_on", default=None),
+        "settings": "settings.place",
+    },
     inputs={
         "segment": "segment",
         "depth": "depth",
@@ -129,7 +135,7 @@ def supports_of(objects: list[str], plan_objects: dict | None, ground: float | N
     },
 )
 def place(
-    ctx, segment, depth, lift_background, lift_foreground, composite_image, *, objects, plan_objects,
+    ctx, segment, depth, lift_background, lift_foreground, composite_image, *, objects, rest_on,
     settings,
 ) -> Artifact:  # fmt: skip
     """Estimate S and P of every foreground object against I_bf (module docstring)."""
@@ -155,7 +161,10 @@ def place(
         )
     D_bf = depth["D_bf"].values
     I_bf = composite_image["I_bf"].values
-    supports = supports_of(objects, plan_objects, ground_height(bg_meta))
+    supports = supports_of(objects, rest_on, ground_height(bg_meta))
+    # Where G_b leaves the view uncovered the rasterizer shows this colour (lift_background's
+    # meta 'background_color', black by default).
+    bg = tuple(float(x) for x in bg_meta.get("background_color", (0.0, 0.0, 0.0)))
     st = dict(settings or {})
     mode = st.pop("mode", "sequential")
     bounds = st.pop("bounds", "mask")
@@ -165,8 +174,8 @@ def place(
     cfg = Settings(**st)
     S0, P0 = init_placement(G_f, M_f, D_bf, cam, T_cp, bounds=bounds, supports=supports)
     res = optimise_placement(G_b, G_f, I_bf, M_f, cam, S0, P0, mode=mode, D_bf=D_bf,
-                             camera_to_physics=T_cp, supports=supports, settings=cfg)  # fmt: skip
-    rgb, alpha, dep, vis = render_composite(G_b, G_f, res.S, res.P, cam, T_cp)
+                             camera_to_physics=T_cp, supports=supports, settings=cfg, background=bg)  # fmt: skip
+    rgb, alpha, dep, vis = render_composite(G_b, G_f, res.S, res.P, cam, T_cp, background=bg)
     placed = [
         {**g, "position": s * g["position"] + p, "scale": s * g["scale"]}
         for g, s, p in zip(G_f, res.S, res.P)

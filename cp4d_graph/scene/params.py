@@ -16,7 +16,8 @@ path                      content                                     read by
 ``materials.<obj>``       kind and constants (E, nu, density...)      simulate
 ``ground.collider``       height, friction, restitution               simulate
 ``settings.mpm|pbd|rigid``  solver settings                           simulate
-``similarity.<obj>``      compose's S and P                           compose
+``similarity.<obj>``      S and P, already applied to ``geometry``    (record only)
+                          and ``initial`` by the loader
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
 ``settings.background``
