@@ -1,14 +1,13 @@
-"""``compose``: the objects and the background in one world frame.
+"""``compose``: assemble the objects and the background in one world frame.
 
 Produces the static background G_b (procedural ground + sky, or the user's 3DGS PLY,
-plus every static object's Gaussians baked in at its pose) and the per-object similarity
-transform (S, P) that maps each simulated object into the background:
-x_world = S (x_sim - c0) + c0 + P, with c0 the object's centre of mass at t = 0 (for an
-emitter's fluid: when it first exists).  Today
-S and P come from the scene file (identity by default); the text-driven stage will estimate
-them (paper Sec. "Automated 4D Scene Composition") and feed the same fields.  It also
-records where everything goes over time (world bounds per object), which ``render`` uses
-to aim cameras and size the ground.
+plus every static object's Gaussians baked in at its pose) and records where everything
+goes over time (world bounds per object), which ``render`` uses to aim cameras and size the
+ground.  The objects are already placed: a scene's ``similarity`` (S, P) is applied to the
+geometry before simulation (``SceneObject.placed``), and the text-driven ``place`` node
+estimates S and P before ``simulate`` (paper Sec. "Automated 4D Scene Composition"), so
+compose applies no transform to the simulated objects: a similarity applied to a simulated
+trajectory would scale space but not time, i.e. change gravity to S g.
 """
 
 from __future__ import annotations
@@ -24,8 +23,8 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "4"  # 4: refine's dGamma added to P; 3: G_b carries normal, ao, shaded, fog; a
-# third, finer ground tile under the objects; filtered textures; fading edge; 2: SH carried
+VERSION = "5"  # 5: no similarity (objects are placed before simulation), the render offset is
+# refine's dGamma; 4: G_b carries normal, ao, shaded, fog, filtered textures, fading edge
 
 
 def object_bounds(
@@ -62,30 +61,27 @@ def object_bounds(
     version=VERSION,
     params={
         "objects": "objects",
-        "similarity": "similarity",
         "look": "ground.look",
         "background": "background",
         "settings": "settings.background",
     },
     inputs={"lift": "lift", "simulate": "simulate", "refine": "refine"},
 )
-def compose(
-    ctx, lift, simulate, refine=None, *, objects, similarity, look, background, settings
-) -> xr.Dataset:
-    """Background Gaussians in the world and the per-object similarity transforms.
+def compose(ctx, lift, simulate, refine=None, *, objects, look, background, settings) -> xr.Dataset:
+    """Background Gaussians in the world, each object's render offset and the objects'
+    world bounds over the run.
 
-    refine's dGamma (phantom-contact offsets, nodes/refine/contact.py) adds to P: it moves
-    an object's rendered Gaussians, not its simulated trajectory."""
+    Objects are placed before simulation (a similarity after it would scale gravity), so
+    the only transform left is refine's dGamma (phantom-contact offsets,
+    nodes/refine/contact.py): it moves an object's rendered Gaussians, not its simulated
+    trajectory, and is stored as ``similarity_translation`` with scale 1."""
     from nodes.refine import dGamma_of
 
-    S = np.array([similarity[n]["scale"] for n in objects], dtype=float)
-    P = np.array([similarity[n]["translation"] for n in objects], dtype=float)
-    P = P + dGamma_of(refine, objects)
+    S = np.ones(len(objects))
+    P = dGamma_of(refine, objects)
     c0 = _first_finite(simulate["com"].values)
     lo, hi = object_bounds(simulate, lift, objects)
-    # Bounds after the similarity.
-    lo_w = S[:, None] * (lo - c0) + c0 + P
-    hi_w = S[:, None] * (hi - c0) + c0 + P
+    lo_w, hi_w = lo + P, hi + P
     finite = np.isfinite(lo_w).all(axis=1) & np.isfinite(hi_w).all(axis=1)
     slo = lo_w[finite].min(axis=0) if finite.any() else np.zeros(3)
     shi = hi_w[finite].max(axis=0) if finite.any() else np.zeros(3)
@@ -135,7 +131,6 @@ def compose(
         from cp4d_graph.splats import transform_splats
 
         ds = transform_splats(_plain(loc), R=R, t=t)
-        ds = transform_splats(ds, s=S[j], t=(1 - S[j]) * c0[j] + P[j])
         look = {k: loc[k].values for k in ("ao", "shaded") if k in loc}
         normal = loc["normal"].values @ R.T if "normal" in loc else None
         parts.append(B.with_look(_plain(ds), normal, **look))
@@ -158,12 +153,10 @@ def compose(
         scene_center=(("xyz",), center),
         scene_radius=((), radius),
     ).assign_coords(object=list(objects))
-    out.attrs.update({"background": kind, "similarity": "x_world = S (x - c0) + c0 + P"})
+    out.attrs.update({"background": kind})
     for v in (
         "position",
         "scale",
-        "similarity_translation",
-        "similarity_center",
         "bounds_lo",
         "bounds_hi",
         "scene_center",

@@ -4,7 +4,8 @@ Per frame the world Gaussians are: the composed background G_b, each rigid body'
 Gaussians moved by its transform (q_t, com_t) about its model-frame centre of mass
 (``transform_splats``, which also rotates higher-degree SH), each MPM particle's Gaussian moved to the
 particle and deformed by F (Sigma_t = F Sigma_0 F^T, SH rotated by F's polar rotation), each fluid particle's Gaussian at
-the particle; then every object's similarity (S, P) from ``compose``.  Rendering is the
+the particle; then each object's render offset dGamma from ``compose`` (objects were placed before
+simulation, so no similarity follows).  Rendering is the
 Numba rasterizer of cp4d_graph.splats.  Every cp4d-made Gaussian is lit each frame
 by the scene light with its world normal (sun + sky + AO, cast shadows of the moving
 objects; ``solvers/splats/shading.py``), opaque surface Gaussians facing away from a view are
@@ -29,8 +30,8 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "4"  # 4: lighting, shadows, anisotropic absorbing fluid, fading ground; 3: alpha,
-# depth to 12 bits; 2: SH carried and rotated; rigid Gaussians about the body COM
+VERSION = "5"  # 5: no similarity after simulation, only the dGamma offset; 4: lighting,
+# shadows, anisotropic absorbing fluid, fading ground; 3: alpha, depth to 12 bits
 SHADOW_RES = 192  # texels across a shadow map (all moving objects; each static object)
 
 

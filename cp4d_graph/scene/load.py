@@ -700,7 +700,17 @@ def _settings(c: _Checker, v: Any, path: tuple) -> dict[str, dict[str, Any]]:
             if k not in keys:
                 continue
             ref = P.PRESETS["standard"][section][k]
-            x = c.number(sd, k, sp, integer=isinstance(ref, int), gt=0)
+            if isinstance(ref, str):  # place.mode
+                x = c.choice(sd, k, sp, ("sequential", "joint", "no_S", "no_P"))
+            elif isinstance(ref, list):  # place.blur: coarse-to-fine levels in px
+                x = c.vector(
+                    sd, k, sp, len(sd[k]) if isinstance(sd[k], list) else len(ref), lo=0.0, hi=100.0
+                )
+                x = list(x) if x is not None else None
+            elif k == "depth_weight":
+                x = c.number(sd, k, sp, ge=0)
+            else:
+                x = c.number(sd, k, sp, integer=isinstance(ref, int), gt=0)
             if x is not None:
                 out[section][k] = x
     return out
@@ -813,6 +823,10 @@ def scene_from_marked(
                 f"duplicate object name {o.name!r} (also objects[{seen[o.name]}]); names must be unique",
             )
         seen.setdefault(o.name, i)
+    # Placement before physics: each object's similarity is applied to its geometry here,
+    # so the overlap checks, lift and simulate all see the placed (metric) object.
+    objects = [o.placed() if o is not None else None for o in objects]
+    # (the automatic reference camera frames the placed objects too).
     cameras = _cameras(c, top.get("cameras"), ("cameras",), objects)
     outputs = S.Outputs()
     if "outputs" in top:

@@ -17,7 +17,8 @@ path                      content                                     read by
 ``ground.collider``       height, friction, restitution               simulate
 ``settings.mpm|pbd|rigid``  solver settings                           simulate
 ``refine``                Stage II refinement settings                refine
-``similarity.<obj>``      compose's S and P                           compose
+``similarity.<obj>``      S and P, already applied to ``geometry``    (record only)
+                          and ``initial`` by the loader
 ``ground.look``,          ground texture, sky, user PLY (sha256)      compose
 ``background``,
 ``settings.background``

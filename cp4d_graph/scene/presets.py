@@ -33,6 +33,11 @@ refine (set by the *simulate* preset: Stage II refinement, nodes/refine)
 background (set by the *simulate* preset: the background is built by ``compose``, and a
 render-preset change must recompute only ``render``)
   ``ground_gaussians_per_axis``: ground-plane Gaussians per side.  ``sky_gaussians``.
+place (Stage III composition, ``nodes/place.py``; text-driven scenes)
+  ``mode``: sequential | joint | no_S | no_P.  ``iters``: Adam iterations per stage at most.
+  ``rtol``: a stage stops when the relative loss change stays below it for ``patience``
+  iterations.  ``rounds``: sequential (S, P) rounds per blur level.  ``blur``: the
+  coarse-to-fine levels (px).  ``depth_weight``: the masked depth term (0: image only).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ import copy
 from typing import Any
 
 PRESET_NAMES = ("draft", "standard", "high")
-SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background", "refine")
+SECTIONS = ("lift", "mpm", "pbd", "rigid", "render", "background", "refine", "place")
 # Which part of `preset:` sets each section.
 SECTION_PRESET = {
     "lift": "simulate",
@@ -51,6 +56,7 @@ SECTION_PRESET = {
     "render": "render",
     "background": "simulate",
     "refine": "simulate",
+    "place": "simulate",
 }
 
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
@@ -66,6 +72,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "refine": {"iterations": 8, "frames": 8, "resolution": 48, "fd_step": 0.05, "lr": 0.15,
                    "rtol": 1e-3, "position_iterations": 20, "fd_step_position": 0.004,
                    "lr_position": 0.004},
+        "place": {"mode": "sequential", "iters": 30, "rtol": 1e-4, "patience": 8, "rounds": 3,
+                  "blur": [2.0, 0.0], "depth_weight": 1.0},
     },
     "standard": {
         "lift": {"gaussians_per_object": 6000},
@@ -77,6 +85,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "refine": {"iterations": 20, "frames": 16, "resolution": 64, "fd_step": 0.03, "lr": 0.1,
                    "rtol": 1e-4, "position_iterations": 100, "fd_step_position": 0.002,
                    "lr_position": 0.002},
+        "place": {"mode": "sequential", "iters": 60, "rtol": 1e-4, "patience": 8, "rounds": 3,
+                  "blur": [2.0, 0.0], "depth_weight": 1.0},
     },
     "high": {
         "lift": {"gaussians_per_object": 20000},
@@ -88,6 +98,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         "refine": {"iterations": 40, "frames": 24, "resolution": 96, "fd_step": 0.02, "lr": 0.05,
                    "rtol": 1e-5, "position_iterations": 100, "fd_step_position": 0.001,
                    "lr_position": 0.001},
+        "place": {"mode": "sequential", "iters": 150, "rtol": 1e-5, "patience": 8, "rounds": 4,
+                  "blur": [4.0, 2.0, 0.0], "depth_weight": 1.0},
     },
 }  # fmt: skip
 
