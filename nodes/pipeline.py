@@ -1,4 +1,5 @@
-"""The cp4d scene spine as the engine's pipeline: lift -> simulate -> compose -> render -> metrics.
+"""The cp4d scene spine as the engine's pipeline: lift -> simulate -> compose -> render -> metrics
+-> evaluate.
 
 Select it with ``cp4d --pipeline nodes.pipeline:PIPELINE`` or ``CP4D_PIPELINE``; it is the
 project's default once ``cp4d_graph/defaults.py`` names it.
@@ -9,6 +10,7 @@ from __future__ import annotations
 from cp4d_graph.pipeline import Pipeline
 from cp4d_graph.scene.params import engine_scene
 from nodes.compose import compose
+from nodes.evaluate import evaluate
 from nodes.lift import lift
 from nodes.metrics import metrics
 from nodes.render import render_node
@@ -16,9 +18,9 @@ from nodes.simulate import simulate
 
 PIPELINE = Pipeline(
     "cp4d",
-    [lift, simulate, compose, render_node, metrics],
+    [lift, simulate, compose, render_node, metrics, evaluate],
     load_scene=engine_scene,
-    doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics",
+    doc="scene file -> lift -> simulate -> compose -> render (videos) -> metrics -> evaluate",
 )
 
 
