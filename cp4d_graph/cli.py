@@ -123,6 +123,52 @@ def parser() -> argparse.ArgumentParser:
     _add_store(p)
 
     p = sub.add_parser(
+        "report",
+        help="write a static HTML + Markdown report of built scenes",
+        description="Write OUT/index.html and OUT/report.md (+ GIFs and plots) for the named "
+        "scenes (default: every scene in the store): animated reference and orbit thumbnails, "
+        "the Stage I strip when it ran, plan/material/force values with their sources, "
+        "refinement curves, the metrics table (sortable), plots per category, failures and "
+        "wall time per stage. Opens in a browser without a server.",
+    )
+    p.add_argument("scenes", nargs="*", metavar="SCENE", help="only these scenes")
+    p.add_argument(
+        "--out", default="report", metavar="DIR", help="output folder (default: report/)"
+    )
+    p.add_argument(
+        "--expected",
+        action="append",
+        default=[],
+        metavar="YAML",
+        help="expected tags {scene: {category, objects, motion}} (default: an expected.yaml "
+        "beside each scene's file or one folder up)",
+    )
+    _add_store(p)
+
+    p = sub.add_parser(
+        "edit",
+        help="derive a new scene from a built one and build it",
+        description="Derive a new scene from an existing one by changing its background, "
+        "foreground or motion, and build it: only the stages the change reaches run. Scene "
+        "files: --background maps words (wood, grass, concrete, sand, tiles, checker, plain, "
+        "snow, ...) to the ground texture; --foreground takes colour words and a material "
+        "word (rubber, jelly, clay, sand, snow, water, wood, steel, ...); --motion takes "
+        "'dropped from 1.2 m', 'thrown left at 2 m/s', 'spinning', 'at rest'. `cp4d report` "
+        "shows the pair side by side.",
+    )
+    p.add_argument("scene", metavar="SCENE", help="a built scene (its scene file is re-read)")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--background", metavar="TEXT")
+    g.add_argument("--foreground", metavar="TEXT")
+    g.add_argument("--motion", metavar="TEXT")
+    p.add_argument(
+        "--object", metavar="NAME", help="the object to edit (default: the first dynamic one)"
+    )
+    p.add_argument("--name", metavar="NEW", help="the new scene's name (default: SCENE-edit-N)")
+    _add_store(p)
+    _add_exec(p)
+
+    p = sub.add_parser(
         "gc",
         help="remove artifacts no scene index references",
         description="Remove artifacts that no scene index references, temporaries of dead writers and quarantined (corrupt) copies.",
@@ -293,6 +339,29 @@ def _cmd_show(args) -> int:
     return EXIT_OK
 
 
+def _cmd_edit(args) -> int:
+    from .edit import derive
+    from .engine import build
+    from .pipeline import load_pipeline
+    from .store import ArtifactStore
+
+    pipe = load_pipeline(args.pipeline)
+    store = ArtifactStore(args.store or _store_default())
+    change = {
+        k: getattr(args, k) for k in ("background", "foreground", "motion") if getattr(args, k)
+    }
+    scene, record = derive(store, pipe, args.scene, change, obj=args.object, name=args.name)
+    report = build(pipe, [scene], store, until=args.until, verify=args.verify, cores=args.cores,
+                   threads=args.threads, numba_threads=args.numba_threads, workers=args.workers,
+                   scheduler=args.scheduler, progress=not args.quiet)  # fmt: skip
+    ran = sorted({e.node for e in report.events if e.kind.value != "hit"})
+    print(
+        f"{scene.name}: derived from {args.scene} ({record['change']}); stages run: {', '.join(ran) or 'none'}"
+    )
+    _summary(report)
+    return EXIT_OK if report.ok else EXIT_FAILED
+
+
 def _cmd_gc(args) -> int:
     import time
 
@@ -338,6 +407,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _cmd_status(args)
         if args.cmd == "show":
             return _cmd_show(args)
+        if args.cmd == "report":
+            from .report import cmd_report
+
+            return cmd_report(args.store or _store_default(), args.scenes, args.out, args.expected)
+        if args.cmd == "edit":
+            return _cmd_edit(args)
         return _cmd_gc(args)
     except ConfigError as exc:
         print(f"cp4d: {exc}", file=sys.stderr)
