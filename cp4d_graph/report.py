@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from .index import read_index, scenes as index_scenes
+from .index import read_index
+from .index import scenes as index_scenes
 from .store import ArtifactStore
 
 EDITS_DIR = "_edits"

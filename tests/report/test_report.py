@@ -7,6 +7,7 @@ metrics table has one row per scene.
 
 from __future__ import annotations
 
+import html
 import json
 import re
 import shutil
@@ -72,7 +73,7 @@ def test_report_renders_in_headless_chromium(built, tmp_path):
     assert main(["report", *SCENES, "--store", str(built), "--out", str(out)]) == 0
     md = (out / "report.md").read_text()
     assert all(f"| {s} |" in md for s in SCENES)
-    page = (out / "index.html").read_text()
+    page = html.unescape((out / "index.html").read_text())
     # Expected tags were found beside the scene files: adherence to them is in the notes.
     assert "adherence ball 'bounces': yes" in page
     assert "adherence block_2 'stacked': yes" in page
