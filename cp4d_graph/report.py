@@ -163,8 +163,9 @@ def _plan_values(arts: dict, params: dict, row: Row) -> None:
     """Material and force values with where they came from (the plan's sources, else the file)."""
     plan = params.get("plan")
     if plan is None and "plan" in arts:
-        meta = (arts["plan"].attrs.get("cp4d") or {}).get("meta") or {}
-        plan = meta.get("plan", meta or None)
+        # The plan stage's artifact keeps the plan as JSON in its attrs (wip/plan's format).
+        raw = arts["plan"].attrs.get("plan")
+        plan = json.loads(raw) if isinstance(raw, str) else raw
     if plan:
         row.prompt = row.prompt or str(plan.get("prompt", ""))
         for name, o in (plan.get("objects") or {}).items():
@@ -328,6 +329,8 @@ def scene_row(store: ArtifactStore, name: str, out: Path, tags: dict) -> Row:
                           flicker=_f(e["flicker"].values), jerk_rms=_nanmax(e["jerk_rms"].values),
                           adherence_plan=_nanmean(e["adherence"].values))  # fmt: skip
         for k, why in json.loads(e.attrs.get("skipped", "{}")).items():
+            if k == "stage1_quality":
+                continue  # the report's own Stage I note says it
             row.notes.append(f"{k}: skipped ({why})")
         for k, c in json.loads(e.attrs.get("checks", "{}")).items():
             if not c["pass"]:

@@ -323,9 +323,25 @@ def boxes_touch(a: Track, b: Track, margin: float = 0.01) -> np.ndarray:
     return gap <= margin
 
 
+def trimmed(tr: Track, k: int) -> Track:
+    """The track from frame k on."""
+    w = None if tr.angular_velocity is None else tr.angular_velocity[k:]
+    return Track(tr.com[k:], tr.velocity[k:], tr.lo[k:], tr.hi[k:], tr.dt, tr.ground, w)
+
+
 def adherence(verb: str, track: Track, others: dict[str, Track] | None = None) -> tuple[float, str]:
-    """(1 / 0 / NaN, reason): did the object move as ``verb`` says?  NaN: no test for it."""
+    """(1 / 0 / NaN, reason): did the object move as ``verb`` says?  NaN: no test for it.
+
+    The track is judged from its first frame with a position and a box (an emitted fluid
+    has none before its emitter starts)."""
     stem = verb_stem(verb)
+    ok = np.isfinite(track.com).all(axis=1) & np.isfinite(track.lo).all(axis=1)
+    if not ok.any():
+        return float("nan"), "the object never has a position"
+    k = int(np.argmax(ok))
+    if k:
+        track = trimmed(track, k)
+        others = {n: trimmed(o, k) for n, o in (others or {}).items()}
     if stem in PAIR_VERBS[:-1]:
         if not others:
             return float("nan"), f"'{verb}' needs another object; the scene has none"

@@ -178,3 +178,16 @@ def test_adherence_verbs_on_constructed_tracks():
     assert M.adherence("collides", a, {"b": b})[0] == 1.0
     far = _track(xr + [0, 0, 1.0], vr)
     assert M.adherence("collides", a, {"far": far})[0] == 0.0
+
+
+def test_adherence_starts_when_an_emitted_object_exists():
+    n = 24
+    lo = np.full((n, 3), np.nan)
+    hi = np.full((n, 3), np.nan)
+    com = np.full((n, 3), np.nan)
+    for t in range(6, n):  # emitted at frame 6, then falls and spreads
+        w = 0.02 * (1 + (t - 6))
+        com[t] = [0, 0.5 - 0.02 * (t - 6), 0]
+        lo[t], hi[t] = com[t] - [w, 0.02, w], com[t] + [w, 0.02, w]
+    tr = M.Track(com, np.zeros((n, 3)), lo, hi, DT, 0.0)
+    assert M.adherence("flows", tr)[0] == 1.0
