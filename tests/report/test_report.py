@@ -129,6 +129,9 @@ def test_edit_runs_only_changed_stages_and_report_pairs_them(built, tmp_path, ca
         == 2
     )
     assert "no known surface" in capsys.readouterr().err
+    args = ["edit", "rigid_ball_bounce", "--background", "at sunset", "--name", "bounce_sunset"]
+    assert main([*args, "--store", str(built), "-q"]) == 0
+    assert "stages run: compose, evaluate, render" in capsys.readouterr().out
     out = tmp_path / "rep"
     assert main(["report", "--store", str(built), "--out", str(out)]) == 0
     page = (out / "index.html").read_text()
@@ -137,7 +140,7 @@ def test_edit_runs_only_changed_stages_and_report_pairs_them(built, tmp_path, ca
         and "rigid_ball_bounce-edit-1" in page
         and "background: a grassy lawn" in page
     )
-    assert "motion: thrown right at 1.5 m/s" in page
+    assert "motion: thrown right at 1.5 m/s" in page and "background: at sunset" in page
 
 
 def test_prompt_split_and_edit():

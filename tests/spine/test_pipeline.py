@@ -41,7 +41,7 @@ def test_every_example_builds_at_draft(examples_store):
     for path in EXAMPLE_FILES:
         scene = load_scene(path, overrides=CI)
         arts = open_scene(str(store), scene.name)
-        assert set(arts) == {"lift", "simulate", "compose", "render", "metrics"}
+        assert set(arts) == {"lift", "simulate", "compose", "render", "metrics", "evaluate"}
         sim = arts["simulate"]
         # The artifact contract.
         assert list(sim["object"].values) == [o.name for o in scene.objects]
@@ -120,21 +120,34 @@ def test_partial_recompute(tmp_path):
     base = _variant(tmp_path, src, "a", *short, ("name: jelly_drop", "name: jd"))
     r = build_files([base], store, {"preset": "draft"})
     assert r.ok, errors(r)
-    assert executed_stages(r, "jd") == {"lift", "simulate", "compose", "render", "metrics"}
+    assert executed_stages(r, "jd") == {
+        "lift",
+        "simulate",
+        "compose",
+        "render",
+        "metrics",
+        "evaluate",
+    }
     # Nothing changed: nothing runs.
     r = build_files([base], store, {"preset": "draft"})
     assert executed_stages(r, "jd") == set() and r.executed == 0
-    # Only the camera: only render.
+    # Only the camera: only render (and evaluate, which reads the views).
     cam = _variant(tmp_path, base, "b", ("fov_deg: 45", "fov_deg: 40"))
     r = build_files([cam], store, {"preset": "draft"})
-    assert r.ok and executed_stages(r, "jd") == {"render"}
-    # An object's E: simulate, compose, render, metrics, but not lift.
+    assert r.ok and executed_stages(r, "jd") == {"render", "evaluate"}
+    # An object's E: simulate, compose, render, metrics, evaluate, but not lift.
     stiff = _variant(tmp_path, base, "c", ("E: 5.0e4", "E: 8.0e4"))
     r = build_files([stiff], store, {"preset": "draft"})
-    assert r.ok and executed_stages(r, "jd") == {"simulate", "compose", "render", "metrics"}
-    # Only the render-resolution preset: only render.
+    assert r.ok and executed_stages(r, "jd") == {
+        "simulate",
+        "compose",
+        "render",
+        "metrics",
+        "evaluate",
+    }
+    # Only the render-resolution preset: only render (and evaluate).
     r = build_files([stiff], store, {"preset": {"simulate": "draft", "render": "standard"}})
-    assert r.ok and executed_stages(r, "jd") == {"render"}
+    assert r.ok and executed_stages(r, "jd") == {"render", "evaluate"}
     from cp4d_graph import open_scene
 
     assert open_scene(str(store), "jd")["render"]["reference_rgb"].shape[1:3] == (256, 256)
@@ -283,7 +296,7 @@ def test_cli_show_lists_the_stages_and_videos(examples_store):
         timeout=120,
     )
     assert p.returncode == 0, p.stderr
-    for stage in ("lift", "simulate", "compose", "render", "metrics"):
+    for stage in ("lift", "simulate", "compose", "render", "metrics", "evaluate"):
         assert f"== bounce / {stage}: ok" in p.stdout
     assert "reference.mp4" in p.stdout and "orbit.mp4" in p.stdout
 
