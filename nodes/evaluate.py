@@ -54,6 +54,10 @@ def object_points(sim: xr.Dataset, lift: xr.Dataset, j: int, t: int) -> np.ndarr
     """World points of object j at frame t: a rigid body's surface Gaussians posed by its
     transform, or its particles; None for a static object or an empty (not yet emitted) one."""
     s = str(sim["solver"].values[j])
+    if s == "static":  # compose bakes a static object in at its t = 0 pose
+        sel = lift["gaussian_object"].values == j
+        R = rotation_matrix(sim["orientation"].values[0, j])
+        return lift["position"].values[sel] @ R.T + sim["com"].values[0, j] if sel.any() else None
     if s == "rigid":
         sel = lift["gaussian_object"].values == j
         x_m = lift["position"].values[sel] - sim["body_com_offset"].values[j]
@@ -90,10 +94,20 @@ def tracks(sim: xr.Dataset, lift: xr.Dataset, ground: float | None) -> dict[str,
     return out
 
 
-def free_frames(name: str, trs: dict[str, M.Track], g: np.ndarray) -> np.ndarray:
+def static_boxes(sim: xr.Dataset, lift: xr.Dataset) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(lo, hi) world boxes of the static objects (colliders that never move)."""
+    out = []
+    for j, s in enumerate(sim["solver"].values):
+        p = object_points(sim, lift, j, 0) if str(s) == "static" else None
+        if p is not None:
+            out.append((p.min(axis=0), p.max(axis=0)))
+    return out
+
+
+def free_frames(name: str, trs: dict[str, M.Track], g: np.ndarray, statics=()) -> np.ndarray:
     """Frames where nothing but gravity can act on ``name`` up to the next frame: its lowest
-    point stays above the ground, and its box away from every other object, by more than
-    the distance it can travel in one frame (+ 1 cm)."""
+    point stays above the ground, and its box away from every other object and static
+    collider, by more than the distance it can travel in one frame (+ 1 cm)."""
     tr = trs[name]
     speed = np.linalg.norm(tr.velocity, axis=1)
     reach = speed * tr.dt + 0.5 * float(np.linalg.norm(g)) * tr.dt**2 + 0.01
@@ -104,6 +118,8 @@ def free_frames(name: str, trs: dict[str, M.Track], g: np.ndarray) -> np.ndarray
         if other != name:
             gap = np.maximum(tr.lo - o.hi, o.lo - tr.hi).max(axis=1)
             free &= ~(gap <= reach + np.nan_to_num(np.linalg.norm(o.velocity, axis=1)) * tr.dt)
+    for lo, hi in statics:
+        free &= ~(np.maximum(tr.lo - hi, lo - tr.hi).max(axis=1) <= reach)
     return free
 
 
@@ -174,6 +190,7 @@ def evaluate(ctx, lift, simulate, render, metrics, *, objects, materials, ground
     k = len(objects)
     skipped: dict[str, str] = {}
     trs = tracks(sim, lift, gh)
+    walls = static_boxes(sim, lift)
     nan = np.full(k, np.nan)
     e_gain, pen, vmax, vfin, flight, rho_err, jerk, adh = (nan.copy() for _ in range(8))
     reasons: dict[str, str] = {}
@@ -199,7 +216,7 @@ def evaluate(ctx, lift, simulate, render, metrics, *, objects, materials, ground
         if J is not None and materials[name]["kind"] == "elastic" and solver[j] == "mpm":
             vmax[j], vfin[j] = M.volume_change(J[:, owner == j])
         flight[j] = M.free_flight_velocity_error(tr.velocity, sim["time"].values, g,
-                                                 free_frames(name, trs, g))  # fmt: skip
+                                                 free_frames(name, trs, g, walls))  # fmt: skip
         if solver[j] == "pbd":
             spacing = float(lift["spacing"].values[j])
             rho0 = float(materials[name]["rest_density"])
