@@ -224,3 +224,34 @@ def test_plan_verbs_drive_adherence_and_report_shows_sources(built, tmp_path):
     page = html.unescape((out / "index.html").read_text())
     assert "<td>ball.density</td><td>700.0</td><td>table:wood</td>" in page
     assert "<td>ball.motion</td><td>bounces</td><td>plan</td>" in page
+
+
+def test_stage1_strip_and_refine_curves_from_artifacts(tmp_path):
+    """With wip/stage1's and wip/refine's artifact variables (I_b, I_bf, M_f; loss over
+    iteration) the report writes the strip and the curve; without them it says so."""
+    import xarray as xr
+    from PIL import Image
+
+    from cp4d_graph.report import Row, _refine_curves, _stage1_strip
+
+    H, W = 12, 16
+    I_b = np.full((H, W, 3), 0.5, np.float32)
+    I_bf = I_b.copy()
+    I_bf[4:8, 5:9] = [1.0, 0.0, 0.0]
+    M = np.zeros((1, H, W), np.uint8)
+    M[0, 4:8, 5:9] = 1
+    arts = {"background_image": xr.Dataset({"I_b": (("y", "x", "rgb"), I_b)}),
+            "composite_image": xr.Dataset({"I_bf": (("y", "x", "rgb"), I_bf)}),
+            "segment": xr.Dataset({"M_f": (("object", "y", "x"), M)}),
+            "refine": xr.Dataset({"loss": (("iteration",), np.linspace(1, 0.1, 20))})}  # fmt: skip
+    (tmp_path / "s").mkdir()
+    row = Row("s", "ok")
+    _stage1_strip(arts, tmp_path / "s", row)
+    _refine_curves(arts, tmp_path / "s", row)
+    assert set(row.images) == {"I_b", "I_bf", "M_f", "refinement"}
+    m = np.asarray(Image.open(tmp_path / row.images["M_f"]))
+    assert m[5, 6].tolist() == [255, 255, 255] and m[0, 0].tolist() == [0, 0, 0]
+    assert np.asarray(Image.open(tmp_path / row.images["I_bf"]))[5, 6].tolist() == [255, 0, 0]
+    empty = Row("e", "ok")
+    _stage1_strip({}, tmp_path / "s", empty)
+    assert not empty.images and "Stage I: not run" in empty.notes[0]
