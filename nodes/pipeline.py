@@ -1,4 +1,5 @@
-"""The cp4d scene spine as the engine's pipeline: lift -> refine -> simulate -> compose -> render -> metrics.
+"""The cp4d scene spine as the engine's pipeline: [plan ->] lift -> refine -> simulate -> compose
+-> render -> metrics -> evaluate.
 
 Select it with ``cp4d --pipeline nodes.pipeline:PIPELINE`` or ``CP4D_PIPELINE``; it is the
 project's default once ``cp4d_graph/defaults.py`` names it.
@@ -10,6 +11,7 @@ from cp4d_graph.pipeline import Pipeline
 from cp4d_graph.scene.params import engine_scene, prompt_scene
 from nodes.compose import compose
 from nodes.estimate import describe, measured_rates
+from nodes.evaluate import evaluate
 from nodes.lift import lift
 from nodes.metrics import metrics
 from nodes.plan import expand, plan
@@ -60,9 +62,9 @@ def load_spine_scene(path, defaults=None, overrides=None):
 
 PIPELINE = Pipeline(
     "cp4d",
-    [plan, lift, refine, simulate, compose, render_node, metrics],
+    [plan, lift, refine, simulate, compose, render_node, metrics, evaluate],
     load_scene=load_spine_scene,
-    doc="[prompt -> plan ->] scene -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics",
+    doc="[prompt -> plan ->] scene -> lift -> refine (Theta, dGamma) -> simulate -> compose -> render (videos) -> metrics -> evaluate",
     prelude=("plan",),
     expand=expand,
     load_prompt=prompt_scene,

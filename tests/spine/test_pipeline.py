@@ -41,7 +41,15 @@ def test_every_example_builds_at_draft(examples_store):
     for path in EXAMPLE_FILES:
         scene = load_scene(path, overrides=CI)
         arts = open_scene(str(store), scene.name)
-        assert set(arts) == {"lift", "refine", "simulate", "compose", "render", "metrics"}
+        assert set(arts) == {
+            "lift",
+            "refine",
+            "simulate",
+            "compose",
+            "render",
+            "metrics",
+            "evaluate",
+        }
         sim = arts["simulate"]
         # The artifact contract.
         assert list(sim["object"].values) == [o.name for o in scene.objects]
@@ -127,16 +135,17 @@ def test_partial_recompute(tmp_path):
         "compose",
         "render",
         "metrics",
+        "evaluate",
     }
     # Nothing changed: nothing runs.
     r = build_files([base], store, {"preset": "draft"})
     assert executed_stages(r, "jd") == set() and r.executed == 0
-    # Only the camera: only render.
+    # Only the camera: only render (and evaluate, which reads the views).
     cam = _variant(tmp_path, base, "b", ("fov_deg: 45", "fov_deg: 40"))
     r = build_files([cam], store, {"preset": "draft"})
-    assert r.ok and executed_stages(r, "jd") == {"render"}
+    assert r.ok and executed_stages(r, "jd") == {"render", "evaluate"}
     # An object's E: refine (it starts from the scene's Theta), simulate, compose, render,
-    # metrics, but not lift.
+    # metrics, evaluate, but not lift.
     stiff = _variant(tmp_path, base, "c", ("E: 5.0e4", "E: 8.0e4"))
     r = build_files([stiff], store, {"preset": "draft"})
     assert r.ok and executed_stages(r, "jd") == {
@@ -145,10 +154,11 @@ def test_partial_recompute(tmp_path):
         "compose",
         "render",
         "metrics",
+        "evaluate",
     }
-    # Only the render-resolution preset: only render.
+    # Only the render-resolution preset: only render (and evaluate).
     r = build_files([stiff], store, {"preset": {"simulate": "draft", "render": "standard"}})
-    assert r.ok and executed_stages(r, "jd") == {"render"}
+    assert r.ok and executed_stages(r, "jd") == {"render", "evaluate"}
     from cp4d_graph import open_scene
 
     assert open_scene(str(store), "jd")["render"]["reference_rgb"].shape[1:3] == (256, 256)
@@ -301,7 +311,7 @@ def test_cli_show_lists_the_stages_and_videos(examples_store):
         timeout=120,
     )
     assert p.returncode == 0, p.stderr
-    for stage in ("lift", "refine", "simulate", "compose", "render", "metrics"):
+    for stage in ("lift", "refine", "simulate", "compose", "render", "metrics", "evaluate"):
         assert f"== bounce / {stage}: ok" in p.stdout
     assert "reference.mp4" in p.stdout and "orbit.mp4" in p.stdout
 
