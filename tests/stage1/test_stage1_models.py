@@ -53,6 +53,19 @@ def test_sd_text_to_image(models):
     assert not np.array_equal(a.rgb, b.generate("a wooden table", camera=_camera(), seed=4).rgb)
 
 
+def test_sdxl_text_to_image(tmp_path):
+    from backends.t2i import make_t2i
+    from tests.stage1.tiny_models import save_tiny_sdxl
+
+    path = save_tiny_sdxl(tmp_path / "sdxl")
+    b = make_t2i({"name": "sd", "xl": True, "path": str(path), "steps": 2})
+    assert type(b.pipe).__name__ == "StableDiffusionXLPipeline"
+    a = b.generate("a wooden table", camera=_camera(), seed=3)
+    assert a.rgb.shape == (H, W, 3) and a.rgb.dtype == np.float32
+    assert np.array_equal(a.rgb, b.generate("a wooden table", camera=_camera(), seed=3).rgb)
+    assert not np.array_equal(a.rgb, b.generate("a wooden table", camera=_camera(), seed=4).rgb)
+
+
 def test_instruct_pix2pix_edit(models):
     from backends.edit import make_edit
 

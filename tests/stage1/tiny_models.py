@@ -158,3 +158,36 @@ def save_tiny_qwen_image(folder: Path) -> Path:
                              tokenizer=tokenizer)  # fmt: skip
     pipe.save_pretrained(str(folder), safe_serialization=True)
     return folder
+
+
+def save_tiny_sdxl(folder: Path) -> Path:
+    """A tiny StableDiffusionXLPipeline: two CLIP text encoders (the second with a
+    projection), the text-time conditioned UNet, the tiny VAE."""
+    import torch
+    from diffusers import StableDiffusionXLPipeline, UNet2DConditionModel
+    from transformers import (
+        CLIPTextConfig,
+        CLIPTextModel,
+        CLIPTextModelWithProjection,
+        CLIPTokenizer,
+    )
+
+    base = tiny_sd_components()
+    torch.manual_seed(0)
+    unet = UNet2DConditionModel(
+        block_out_channels=(8, 16), layers_per_block=1, sample_size=8, in_channels=4,
+        out_channels=4, down_block_types=("DownBlock2D", "CrossAttnDownBlock2D"),
+        up_block_types=("CrossAttnUpBlock2D", "UpBlock2D"), cross_attention_dim=32,
+        norm_num_groups=4, attention_head_dim=4, use_linear_projection=True,
+        addition_embed_type="text_time", addition_time_embed_dim=8,
+        projection_class_embeddings_input_dim=6 * 8 + 16)  # fmt: skip
+    tok = CLIPTokenizer(vocab=byte_vocab(), merges=[], model_max_length=16)
+    cfg = CLIPTextConfig(bos_token_id=0, eos_token_id=1, pad_token_id=1, hidden_size=16,
+                         intermediate_size=24, num_attention_heads=2, num_hidden_layers=1,
+                         vocab_size=len(tok), max_position_embeddings=16, projection_dim=16)  # fmt: skip
+    pipe = StableDiffusionXLPipeline(vae=base["vae"], text_encoder=CLIPTextModel(cfg),
+                                     text_encoder_2=CLIPTextModelWithProjection(cfg),
+                                     tokenizer=tok, tokenizer_2=tok, unet=unet,
+                                     scheduler=base["scheduler"])  # fmt: skip
+    pipe.save_pretrained(str(folder), safe_serialization=True)
+    return folder
