@@ -196,3 +196,19 @@ def test_not_a_file_nor_a_prompt_is_exit_2(tmp_path, capsys):
     assert "no such scene file" in capsys.readouterr().err
     bad = write_yaml(tmp_path / "ds.yaml", {"prompts": [{"prompt": "A ball falls.", "colour": 1}]})
     assert cli("build", str(bad), "--store", str(tmp_path / "s")) == 2
+
+
+def test_expand_failure_is_recorded_for_that_scene(tmp_path):
+    # the written position puts the ball inside the cube: found once the plan has placed
+    # the cube, so the scene fails at <expand> (exit 1) with the file's line; others build
+    bad = prompt_file(tmp_path, "overlap", "In a park, a steel ball falls onto a jelly cube.",
+                      objects=[{"name": "ball", "position": [0.0, 0.1, 0.0]}])  # fmt: skip
+    good = prompt_file(tmp_path, "fine", "On a floor, a wooden block falls.")
+    ds = write_yaml(tmp_path / "ds.yaml", {"scenes": [bad.name, good.name]})
+    store = tmp_path / "store"
+    assert cli("build", str(ds), "--store", str(store), "--until", "lift") == 1
+    rec = index(store, "overlap")
+    assert rec["status"] == "failed" and rec["error"]["node"] == "<expand>"
+    assert f"{bad}:" in rec["error"]["message"] and "overlap" in rec["error"]["message"]
+    assert rec["stages"]["plan"]["status"] == "ok"
+    assert index(store, "fine")["status"] == "ok"
