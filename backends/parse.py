@@ -343,7 +343,7 @@ def load_planner(settings: dict[str, Any] | None):
         raise ValueError(f"unknown llm backend {name!r}; known: {', '.join(PLANNERS)}")
     module, cls = PLANNERS[name]
     planner_cls = getattr(importlib.import_module(module), cls)
-    return planner_cls({k: v for k, v in settings.items() if k != "name"})
+    return planner_cls.from_settings({k: v for k, v in settings.items() if k != "name"})
 
 
 # --------------------------------------------------------------------------- the split

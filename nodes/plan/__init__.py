@@ -101,7 +101,9 @@ def plan(ctx, *, prompt: str, parse: dict, llm: dict | None) -> Artifact:
     if planner is not None:
         ident = planner.identity()
         backend["llm"] = ident
-        split = planner.split(prompt)
+        parser = load_parser(parse["name"])
+        backend["parse"] = parser.identity()
+        split = from_llm_split(planner.split(prompt), parser.split(prompt))
         check_split(split, f"llm:{ident.get('model', '?')}")
     else:
         parser = load_parser(parse["name"])
@@ -112,6 +114,34 @@ def plan(ctx, *, prompt: str, parse: dict, llm: dict | None) -> Artifact:
     p["backend"] = backend
     p["split"] = split
     return Artifact(plan_dataset(p), meta={"backend": backend, "warnings": p["warnings"]})
+
+
+def from_llm_split(answer: dict[str, Any], parsed: dict[str, Any]) -> dict[str, Any]:
+    """The LLM's split (T_b, T_f, objects with phrase, noun, count, colour and material
+    words, relation; backends/llm.py) in the parser's shape. The LLM decides the split and
+    the objects; the descriptors the LLM is not asked for (background words, the motion
+    verbs, size words) come from the offline parser's reading of the same prompt."""
+    objs = []
+    for i, o in enumerate(answer["objects"]):
+        match = next((p for p in parsed["objects"] if p["noun"] == o["noun"]), None)
+        objs.append({
+            "phrase": o["phrase"], "noun": o["noun"], "count": int(o.get("count") or 1),
+            "colour_words": list(o.get("colour_words") or []),
+            "material_words": list(o.get("material_words") or []),
+            "size_words": list(match["size_words"]) if match else [],
+            "size_m": match["size_m"] if match else None,
+            "role": "mover" if i == 0 else "target",
+        })  # fmt: skip
+    rel = (answer["objects"][0].get("relation") or {}) if answer["objects"] else {}
+    nouns = [o["noun"] for o in objs]
+    target = rel.get("target")
+    relation = {
+        "type": rel.get("type"),
+        "source": 0,
+        "target": nouns.index(target) if target in nouns else None,
+    }
+    return {"T_b": answer["T_b"], "T_f": answer["T_f"], "background": parsed["background"],
+            "objects": objs, "motion": parsed["motion"], "relation": relation}  # fmt: skip
 
 
 def read_plan(ds: xr.Dataset) -> dict[str, Any]:

@@ -415,7 +415,18 @@ def merge_answers(
                 continue
             mat[k] = float(v)
             mat["source"][k] = tag
-    forces = forces or {}
+    forces = dict(forces or {})
+    # backends.llm answers per object ({gravity, objects: {name: {height_m, velocity,
+    # damping, ...}}}); the plan has one motion, so the first object's answer sets it.
+    per = forces.pop("objects", None)
+    if isinstance(per, dict) and per:
+        first = next(iter(per.values()))
+        for k in ("height_m", "damping"):
+            if isinstance(first.get(k), int | float):
+                forces.setdefault(k, first[k])
+        v = first.get("velocity")
+        if isinstance(v, list) and len(v) == 3 and any(v):
+            forces.setdefault("speed_mps", float(sum(x * x for x in v) ** 0.5))
     f: dict[str, Any] = {}
     for k in ("gravity", "damping"):
         if k in forces:
