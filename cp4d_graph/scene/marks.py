@@ -72,8 +72,44 @@ class YamlSyntaxError(ValueError):
 # values in a 500-byte file (the "billion laughs"): the count stops that quickly. The
 # depth keeps every recursive walker (merge, hashing) far from Python's recursion limit.
 MAX_BYTES = 4 << 20
-MAX_VALUES = 200_000
+MAX_VALUES = 100_000
 MAX_DEPTH = 64
+
+
+def _expanded_size(node: yaml.Node, memo: dict[int, int]) -> int:
+    """How many values ``node`` stands for once every alias is expanded, counted over the
+    composed graph (each distinct node once, memoised): the refusal costs microseconds,
+    not the expansion it refuses."""
+    if id(node) in memo:
+        return memo[id(node)]
+    if isinstance(node, yaml.MappingNode):
+        children = [c for pair in node.value for c in pair]
+    elif isinstance(node, yaml.SequenceNode):
+        children = node.value
+    else:
+        children = []
+    memo[id(node)] = n = 1 + sum(_expanded_size(c, memo) for c in children)
+    return n
+
+
+def _check_expansion(node: yaml.Node, file: str) -> None:
+    memo: dict[int, int] = {}
+    total = _expanded_size(node, memo)
+    if total <= MAX_VALUES:
+        return
+    # Name the largest entry (of the top-level mapping or list) as the culprit.
+    where = node
+    if isinstance(node, yaml.MappingNode) and node.value:
+        where = max(node.value, key=lambda kv: memo[id(kv[1])])[0]
+    elif isinstance(node, yaml.SequenceNode) and node.value:
+        where = max(node.value, key=lambda c: memo[id(c)])
+    raise YamlSyntaxError(
+        file,
+        where.start_mark.line + 1,
+        f"the document expands to {total:,} values, more than {MAX_VALUES:,} (aliases "
+        "repeated inside aliases?); a scene is much smaller: write the values out, or use "
+        "fewer aliases",
+    )
 
 
 def _construct(
@@ -146,6 +182,7 @@ def load_marked(text: str, file: str = "<string>") -> Marked:
         if node is None:
             out.value = None
             return out
+        _check_expansion(node, file)
         out.value = _construct(node, (), out, loader, [MAX_VALUES])
     except yaml.reader.ReaderError as exc:
         ch = exc.character

@@ -158,7 +158,7 @@ def test_bad_dataset_entries_never_stop_the_other_scenes(tmp_path):
     assert len(r.failed) == 8
     assert set(open_scene(str(tmp_path / "store"), "first")) == {"source", "double", "tail", "slow"}
     errs = {n: r.records[n]["error"]["message"] for n in r.failed}
-    assert "aliases" in errs["bomb"] and "bomb.yaml:1" in errs["bomb"]
+    assert "aliases" in errs["bomb"] and "bomb.yaml:9" in errs["bomb"]
     assert "not UTF-8" in errs["bin"]
     assert "name" in errs["nl"]
     assert "is a directory" in errs["scenes"]

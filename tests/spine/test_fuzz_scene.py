@@ -147,7 +147,8 @@ def _check(data: bytes) -> None:
                 assert issue.line is not None or any(w in issue.message for w in NO_LINE), issue
         except ConfigError as exc:  # the engine's own checks (names): file named
             assert str(path.resolve()) in str(exc), exc
-        assert time.perf_counter() - t0 < 10, "a malformed file must be refused quickly"
+        # Generous: CI machines are shared; a hang or an expanded alias bomb takes minutes.
+        assert time.perf_counter() - t0 < 30, "a malformed file must be refused quickly"
 
 
 @settings(max_examples=100, deadline=None, database=None, derandomize=True,

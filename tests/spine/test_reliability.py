@@ -37,7 +37,7 @@ BAD_INPUT = {
     "huge_int": (BOUNCE + "seed: " + "9" * 5000 + "\n", 17, "too large"),
     "big_int": (BOUNCE + "seed: " + "9" * 40 + "\n", 17, "seed"),
     "nesting": ("name: deep\nduration: 1\nobjects: " + "[" * 3000 + "]" * 3000 + "\n", None, "nested"),
-    "alias_bomb": (alias_bomb(), 1, "aliases"),
+    "alias_bomb": (alias_bomb(), 9, "aliases"),
     "long_name": (_with("name: bounce", "name: " + "a" * 300), 2, "at most 100 characters"),
     "name_newline": (_with("name: bounce", 'name: "bounce\\n"'), 2, "name"),
     "density": (_with("density: 1000", "density: 1e-300"), 13, "density"),
