@@ -34,7 +34,7 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: body_com_offset; scene position = model origin, hull splat bodies
+VERSION = "3"  # 2: body_com_offset, hull splat bodies; 3: FC volume barrier, det F <= 0 refused
 
 
 def _n_frames(time: dict) -> int:
