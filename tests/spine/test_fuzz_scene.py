@@ -118,7 +118,7 @@ def adversarial(draw) -> bytes:
             return ("\n".join(lines) + "\n" + base).encode()
         return (base + "\n".join(lines).replace(f"a{levels - 1}: ", "description: ", 1)).encode()
     if kind == "nest":
-        depth = draw(st.integers(1, 5000))
+        depth = draw(st.integers(1, 2000))  # RecursionError from ~500; deeper costs time only
         opener, closer = draw(st.sampled_from([("[", "]"), ("{a: ", "}")]))
         return (base + "settings: " + opener * depth + closer * depth + "\n").encode()
     if kind == "int":
