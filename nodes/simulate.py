@@ -36,9 +36,8 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = (
-    "4"  # 4: runs refine's Theta; 3: position and F stored to 16 mantissa bits; 2: body_com_offset
-)
+VERSION = "5"  # 5: FC volume barrier, det F <= 0 refused; 4: runs refine's Theta; 3: 16-bit
+# mantissa storage; 2: body_com_offset
 
 
 def _n_frames(time: dict) -> int:
