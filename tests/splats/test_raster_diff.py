@@ -119,18 +119,26 @@ def test_occluded_object_gets_less_gradient_through_the_opaque_one():
 
 
 def test_gradcheck_against_finite_differences_every_group():
-    """torch.autograd.gradcheck (central differences, float64) through the Numba backward."""
+    """torch.autograd.gradcheck (central differences, float64) through the Numba backward, for
+    every group at once (fast mode: random directions u, v compare vᵀ J u, so a wrong column of
+    any group fails it). Degree-1 SH and an RGB background tensor keep the count of finite
+    differences small; degree 3 and an image background are checked against torch above."""
     params, ids = object_params(seed=3)
-    n = 9  # a subset keeps the finite-difference count small
-    params = [
-        p.detach()[:n].clone().requires_grad_(True) if i < 6 else p for i, p in enumerate(params)
-    ]
+    n = 9
+    params = [p.detach()[:n].clone() for p in params[:6]] + [p.detach() for p in params[6:9]]
+    params[5] = params[5][:, :3]
+    params.append(torch.tensor([0.3, 0.5, 0.7], dtype=f64))
+    params = [p.requires_grad_(True) for p in params]
     ids = ids[:n]
 
     def f(*ps):
         return render_objects(rasterize_numba, ps, ids)
 
-    assert torch.autograd.gradcheck(f, tuple(params), eps=1e-6, atol=1e-5, rtol=1e-4)
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        assert torch.autograd.gradcheck(
+            f, tuple(params), eps=1e-6, atol=1e-5, rtol=1e-4, fast_mode=True
+        )
 
 
 def test_single_gaussian_is_the_analytic_2d_gaussian_and_its_opacity_gradient():
