@@ -1,14 +1,13 @@
 """Forward Gaussian-splat rasterizer in Numba: the renderer behind all video output.
 
 Pipeline: project (parallel over Gaussians) -> depth sort -> tile binning -> composite
-(parallel over tiles). Within a tile the loop runs over the tile's Gaussians front to back and,
+(parallel over tiles; the loop lives in ``raster_diff.raster_forward``, shared with the
+differentiable rasterizer). Within a tile the loop runs over the tile's Gaussians front to back and,
 for each, only over the pixels of its footprint; a tile stops as soon as every pixel in it has
 terminated (transmittance would fall below 1e-4).
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit, prange
@@ -17,7 +16,6 @@ from solvers.errors import ConfigError
 from solvers.splats.projection import (
     bin_gaussians,
     depth_order,
-    footprint_bounds,
     project_scaled,
     scaled_rotations,
 )
@@ -28,7 +26,6 @@ T_MIN = 1e-4
 TILE = 16
 
 
-@njit(cache=True, nogil=True, parallel=True)
 def composite_tiles(
     mean2d,
     conic,
@@ -45,91 +42,35 @@ def composite_tiles(
 ):
     """Front-to-back alpha compositing of every tile. ``background`` is (H, W, 3).
 
-    Also returns ``n_used`` (n_tiles,): how many of each tile's Gaussians were processed before
-    every pixel of the tile terminated (the differentiable rasterizer only revisits those).
+    Returns (rgb, alpha, depth, n_used); ``n_used`` (n_tiles,): how many of each tile's Gaussians
+    were processed before every pixel of the tile terminated (the differentiable rasterizers only
+    revisit those). The compositing loop is ``raster_diff.raster_forward``'s (one copy of it).
     """
-    ntx = (width + tile - 1) // tile
-    nty = (height + tile - 1) // tile
+    from solvers.splats.raster_diff import raster_forward
+
+    C, Tn, D, _, n_used = raster_forward(
+        mean2d, conic, depth, radius, opacity, color, offsets, ids, width, height, tile
+    )
+    rgb, alpha, dep = finish_image(C, Tn, D, background)
+    return rgb, alpha, dep, n_used
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def finish_image(C, Tn, D, background):
+    """rgb = C + T_N background, alpha = 1 - T_N, depth = D / alpha (0 where alpha <= 1e-12)."""
+    height, width = Tn.shape
     rgb = np.empty((height, width, 3))
     alpha = np.empty((height, width))
     dep = np.empty((height, width))
-    npx = tile * tile
-    n_used = np.zeros(ntx * nty, dtype=np.int64)
-    for t in prange(ntx * nty):
-        ty0 = (t // ntx) * tile
-        tx0 = (t % ntx) * tile
-        ty1 = min(ty0 + tile, height) - 1
-        tx1 = min(tx0 + tile, width) - 1
-        tw = tx1 - tx0 + 1
-        n_live = (ty1 - ty0 + 1) * tw
-        T = np.ones(npx)
-        live = np.ones(npx, dtype=np.bool_)
-        C = np.zeros((npx, 3))
-        D = np.zeros(npx)
-        stop = offsets[t + 1]
-        for k in range(offsets[t], offsets[t + 1]):
-            if n_live == 0:
-                stop = k
-                break
-            g = ids[k]
-            mu, mv = mean2d[g, 0], mean2d[g, 1]
-            a, b, c = conic[g, 0], conic[g, 1], conic[g, 2]
-            op = opacity[g]
-            x0, x1, y0, y1 = footprint_bounds(mu, mv, radius[g], width, height)
-            x0 = max(x0, tx0)
-            x1 = min(x1, tx1)
-            y0 = max(y0, ty0)
-            y1 = min(y1, ty1)
-            if op < ALPHA_MIN:
-                continue
-            # alpha >= 1/255 only inside the ellipse Q = a dx^2 + 2 b dx dy + c dy^2 <= K; each
-            # row's pixel range is cut to it (with a margin: the exact test below still decides)
-            K = 2.0 * math.log(op / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
-            cr, cg, cb = color[g, 0], color[g, 1], color[g, 2]
-            z = depth[g]
-            for py in range(y0, y1 + 1):
-                dy = py - mv
-                disc = (b * dy) ** 2 - a * (c * dy * dy - K)
-                if disc < 0.0:
-                    continue
-                sq = math.sqrt(disc)
-                xa = max(x0, int(math.ceil(mu + (-b * dy - sq) / a)))
-                xb = min(x1, int(math.floor(mu + (-b * dy + sq) / a)))
-                row = (py - ty0) * tw - tx0
-                for px in range(xa, xb + 1):
-                    p = row + px
-                    if not live[p]:
-                        continue
-                    dx = px - mu
-                    power = -0.5 * (a * dx * dx + c * dy * dy) - b * dx * dy
-                    if power > 0.0:
-                        continue
-                    al = min(ALPHA_MAX, op * math.exp(power))
-                    if al < ALPHA_MIN:
-                        continue
-                    Tp = T[p]
-                    test_T = Tp * (1.0 - al)
-                    if test_T < T_MIN:
-                        live[p] = False
-                        n_live -= 1
-                        continue
-                    w = al * Tp
-                    C[p, 0] += cr * w
-                    C[p, 1] += cg * w
-                    C[p, 2] += cb * w
-                    D[p] += z * w
-                    T[p] = test_T
-        n_used[t] = stop - offsets[t]
-        for py in range(ty0, ty1 + 1):
-            for px in range(tx0, tx1 + 1):
-                p = (py - ty0) * tw + (px - tx0)
-                Tp = T[p]
-                for ch in range(3):
-                    rgb[py, px, ch] = C[p, ch] + Tp * background[py, px, ch]
-                acc = 1.0 - Tp
-                alpha[py, px] = acc
-                dep[py, px] = D[p] / acc if acc > 1e-12 else 0.0
-    return rgb, alpha, dep, n_used
+    for py in prange(height):
+        for px in range(width):
+            Tp = Tn[py, px]
+            for ch in range(3):
+                rgb[py, px, ch] = C[py, px, ch] + Tp * background[py, px, ch]
+            acc = 1.0 - Tp
+            alpha[py, px] = acc
+            dep[py, px] = D[py, px] / acc if acc > 1e-12 else 0.0
+    return rgb, alpha, dep
 
 
 def rasterize(
