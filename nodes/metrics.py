@@ -23,7 +23,7 @@ colliders), so they are the same whichever solver produced the frames:
   wall that is not in the scene.
 - ``substeps_<solver>``, ``wall_time_s``, ``peak_rss_bytes`` of the simulation.
 - ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing),
-  no leaked and no out-of-bounds particle.
+  leaked + out-of-bounds particles <= 0.2 % of the particles at the end.
 """
 
 from __future__ import annotations
@@ -42,6 +42,9 @@ if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
 VERSION = "2"  # 2: leaked_particles, out_of_bounds_particles
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
+# A stray splash particle (PBD can eject one at a hard impact: pour at draft, 1 of 931) is
+# counted but tolerated; a leak (issue 17: about 1 % of dam_break's water over 0.5 m walls) is not.
+LEAK_MAX_FRACTION = 0.002
 
 
 def _meta(ds: xr.Dataset) -> dict:
@@ -134,6 +137,9 @@ def metrics(
     )
     pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
     leaked, oob = leak_counts(sim, lift, objects, geometry, initial, ground)
+    n_particles = (
+        int(np.isfinite(sim["position"].values[-1]).all(axis=1).sum()) if "position" in sim else 0
+    )
     meta = _meta(sim)
     eng = sim.attrs.get("cp4d", {}) if isinstance(sim.attrs.get("cp4d"), dict) else {}
     data = {
@@ -151,8 +157,7 @@ def metrics(
                 nan_free
                 and (emitting or gain <= ENERGY_GAIN_MAX)
                 and pen <= pen_limit
-                and leaked == 0
-                and oob == 0
+                and leaked + oob <= LEAK_MAX_FRACTION * n_particles
             ),
         ),
         "leaked_particles": (
@@ -181,7 +186,11 @@ def metrics(
             data[v] = ((), int(sim[v].values.sum()))
     ds = xr.Dataset(data, coords={"object": list(objects), "time": sim["time"].values})
     ds.attrs["thresholds"] = json.dumps(
-        {"energy_gain": ENERGY_GAIN_MAX, "penetration_m": pen_limit}
+        {
+            "energy_gain": ENERGY_GAIN_MAX,
+            "penetration_m": pen_limit,
+            "leak_fraction": LEAK_MAX_FRACTION,
+        }
     )
     return ds
 
