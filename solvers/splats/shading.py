@@ -105,7 +105,8 @@ def shadow_coverage(
     The occluder is rendered from a camera 1e3 bounding radii away along the light (rays
     parallel to 1e-3 rad), framing its bounding sphere in ``resolution``^2 texels; a
     receiver behind the occluder's expected light depth (by more than ``bias``, default two
-    of the occluder's largest Gaussian scales) reads the bilinear coverage of its texel.
+    of the occluder's largest Gaussian scales plus three texels) reads the bilinear
+    coverage of its texel.
     """
     m = len(receivers)
     out = np.zeros(m)
@@ -153,7 +154,9 @@ def shadow_coverage(
         cov += w * a
         occ_z += w * a * depth[v0 + dv, u0 + du]
     occ_z = np.where(cov > 1e-9, occ_z / np.maximum(cov, 1e-300), np.inf)
-    b = 2.0 * smax if bias is None else bias
+    # A lit face must not shadow itself: its own texel's expected depth varies across the
+    # texel by up to a few texels at grazing light, on top of the Gaussians' own extent.
+    b = 2.0 * smax + 3.0 * (2.0 * r / resolution) if bias is None else bias
     behind = pc[inside, 2] > occ_z + b
     out[np.flatnonzero(inside)] = np.where(behind, np.clip(cov, 0.0, 1.0), 0.0)
     return out
