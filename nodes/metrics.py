@@ -33,7 +33,7 @@ colliders), so they are the same whichever solver produced the frames:
 - ``substeps_<solver>`` of the simulation. Its ``wall_time_s`` and ``peak_rss_bytes`` are
   measurements, not functions of the key: they are in ``attrs`` (provenance), not data.
 - ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing),
-  no flag, no leaked and no out-of-bounds particle.
+  no flag, leaked + out-of-bounds particles <= 0.2 % of the particles at the end.
 """
 
 from __future__ import annotations
@@ -59,6 +59,9 @@ PENETRATION_MAX = 5e-3
 # at touchdown, E = 50 kPa, nu = 0.3), so the transient bound is looser.
 VOLUME_LOSS_MAX = 0.10
 VOLUME_PEAK_LOSS_MAX = 0.40
+# A stray splash particle (PBD can eject one at a hard impact: pour at draft, 1 of 931) is
+# counted but tolerated; a leak (issue 17: about 1 % of dam_break's water over 0.5 m walls) is not.
+LEAK_MAX_FRACTION = 0.002
 
 
 def _meta(ds: xr.Dataset) -> dict:
@@ -169,6 +172,9 @@ def metrics(
     )
     pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
     leaked, oob = leak_counts(sim, lift, objects, geometry, initial, ground)
+    n_particles = (
+        int(np.isfinite(sim["position"].values[-1]).all(axis=1).sum()) if "position" in sim else 0
+    )
     meta = _meta(sim)
     eng = sim.attrs.get("cp4d", {}) if isinstance(sim.attrs.get("cp4d"), dict) else {}
     data = {
@@ -195,8 +201,7 @@ def metrics(
                 and (emitting or gain <= ENERGY_GAIN_MAX)
                 and pen <= pen_limit
                 and not flags
-                and leaked == 0
-                and oob == 0
+                and leaked + oob <= LEAK_MAX_FRACTION * n_particles
             ),
         ),
         "leaked_particles": (
@@ -224,6 +229,7 @@ def metrics(
             "penetration_m": pen_limit,
             "settled_volume_loss": VOLUME_LOSS_MAX,
             "volume_loss": VOLUME_PEAK_LOSS_MAX,
+            "leak_fraction": LEAK_MAX_FRACTION,
         }
     )
     ds.attrs["flags"] = json.dumps(flags)
