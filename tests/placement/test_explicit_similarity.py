@@ -63,3 +63,28 @@ def test_a_similarity_scaled_ball_falls_under_g_from_its_placed_height(tmp_path)
     assert abs(landed - t_hit) <= 1.5 / 60
     # compose only assembles: no transform of the simulated object is stored or applied.
     assert not any(v.startswith("similarity") for v in arts["compose"].data_vars)
+
+
+def test_placed_params_scale_every_shape_and_put_the_origin_at_P():
+    """The placement for estimated (S, P): the geometry and initial mappings simulate reads."""
+    from cp4d_graph.scene.shapes import Box, Capsule, Cylinder, Sphere, scaled
+    from nodes.place import placed_params
+
+    geometry = {
+        "a": {"shape": {"kind": "sphere", "radius": 0.5}, "solver": "rigid"},
+        "b": {"shape": {"kind": "box", "extents": [1.0, 0.5, 0.25]}, "solver": "mpm"},
+    }
+    initial = {n: {"position": [0, 0, 0], "velocity": [1, 0, 0]} for n in geometry}
+    geo, ini = placed_params(
+        geometry, initial, ["a", "b"], [0.3, 2.0], [[0, 0.15, 1], [1, 0.25, 0]]
+    )
+    assert geo["a"]["shape"] == {"kind": "sphere", "radius": 0.15} and geo["a"]["solver"] == "rigid"
+    assert geo["b"]["shape"]["extents"] == [2.0, 1.0, 0.5]
+    assert ini["a"]["position"] == [0, 0.15, 1] and ini["a"]["velocity"] == [1, 0, 0]
+    assert geometry["a"]["shape"]["radius"] == 0.5  # the inputs are not modified
+    assert scaled(Cylinder(0.1, 0.4), 2) == Cylinder(0.2, 0.8)
+    assert scaled(Capsule(0.1, 0.4), 0.5) == Capsule(0.05, 0.2)
+    assert (
+        scaled(Box((1.0, 2.0, 3.0)), 1.0) == Box((1.0, 2.0, 3.0))
+        and scaled(Sphere(1.0), 3).radius == 3.0
+    )
