@@ -71,8 +71,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", type=int, default=30)
     ap.add_argument("--first", type=int, default=0, help="seed of the first scene")
     ap.add_argument("--preset", default="draft", choices=("draft", "standard", "high"))
-    ap.add_argument("--json", help="write every scene's numbers here")
+    ap.add_argument("--json", help="write every scene's numbers here (after each scene)")
+    ap.add_argument("--summarise", metavar="JSON", help="only print the table of a --json file")
     args = ap.parse_args(argv)
+    if args.summarise:
+        summarise(json.loads(Path(args.summarise).read_text()), "(from " + args.summarise + ")")
+        return 0
 
     import numba
     import torch
@@ -94,9 +98,12 @@ def main(argv=None) -> int:
             f"{m}: {r[m]['pos_frac']:.3f} / {r[m]['scale']:.3f}" for m in MODES), flush=True)  # fmt: skip
         if args.json:
             Path(args.json).write_text(json.dumps(rows, indent=1))
-    print(
-        f"\n{len(rows)} scenes, preset {args.preset}; medians over scenes (mean over a scene's objects)\n"
-    )
+    summarise(rows, f"preset {args.preset}")
+    return 0
+
+
+def summarise(rows: list, label: str) -> None:
+    print(f"\n{len(rows)} scenes, {label}; medians over scenes (mean over a scene's objects)\n")
     print(
         "| mode | position error (m) | position / object size | scale error | reference PSNR (dB) |"
     )
@@ -122,7 +129,6 @@ def main(argv=None) -> int:
     )
     print(f"target (sequential median position <= 5 % of size and scale <= 5 %, never worse than joint): "
           f"{'met' if ok and not worse else 'NOT met'}")  # fmt: skip
-    return 0
 
 
 if __name__ == "__main__":
