@@ -257,12 +257,17 @@ def init_placement(
         S0[k] = a * z
         P0[k] = to_physics(backproject(c, r, z, intr), V)
     if supports is not None:
-        for k in range(len(G_f)):
+        # Surfaces first, then objects on objects (on their supports' snapped poses).
+        for k in sorted(range(len(G_f)), key=lambda k: _is_index(supports[k])):
             if supports[k] is not None:
                 P0[k] = snap_to_support(
                     P0[k], S0[k], G_f[k]["position"], _support_points(supports[k], G_f, S0, P0)
                 )
     return S0, P0
+
+
+def _is_index(s: Support) -> bool:
+    return isinstance(s, (int, np.integer)) and not isinstance(s, bool)
 
 
 # --- supporting surfaces ----------------------------------------------------------------------
@@ -271,7 +276,7 @@ def init_placement(
 def _support_points(s: Support, G_f, S, P):
     """A support as snap_to_support takes it: a plane height, or points (another object's
     placed Gaussian centres for an integer index)."""
-    if isinstance(s, (int, np.integer)) and not isinstance(s, bool):
+    if _is_index(s):
         return S[s] * np.asarray(G_f[s]["position"]) + P[s]
     return s
 
@@ -563,16 +568,25 @@ def _baked(G_b, G_f, M_f, view: View, D_bf, st: Settings, background):
     return Scene(pick(~far), G_f), (rgb.numpy(), (dep * acc).numpy(), acc.numpy())
 
 
-def _resting_y(S, scene: Scene, supports, P_xz_free, heights):
-    """P^y that keeps each resting object on its support: h - S min(G_f^y) (a plane or
-    a fixed point-support height), or the supporting object's top S_j max(G_j^y) + P_j^y."""
-    return [
-        None if supports[k] is None else
-        (S[supports[k]] * float(scene.canonical[supports[k]][:, 1].max()) + P_xz_free[supports[k]][1]
-         if isinstance(supports[k], (int, np.integer)) and not isinstance(supports[k], bool)
-         else heights[k]) - S[k] * float(scene.canonical[k][:, 1].min())
-        for k in range(scene.K)
-    ]  # fmt: skip
+def _resting(P, S, scene: Scene, supports, heights):
+    """P with P^y set so that each resting object stays on its support: h - S min(G_f^y) for a
+    plane or a point support (its height h fixed at the start), or on the supporting
+    object's top S_j max(G_j^y) + P_j^y (surfaces first, then objects on objects)."""
+    import torch
+
+    rows = list(P.unbind(0))
+    order = sorted(range(scene.K), key=lambda k: _is_index(supports[k]))
+    for k in order:
+        s = supports[k]
+        if s is None:
+            continue
+        if _is_index(s):
+            h = S[s] * float(scene.canonical[s][:, 1].max()) + rows[s][1]
+        else:
+            h = heights[k]
+        y = h - S[k] * float(scene.canonical[k][:, 1].min())
+        rows[k] = torch.stack([rows[k][0], y, rows[k][2]])
+    return torch.stack(rows)
 
 
 def optimise_placement(
@@ -622,7 +636,7 @@ def optimise_placement(
     supports = list(supports) if supports is not None else [None] * K
     heights = [None] * K
     for k, s in enumerate(supports):
-        if s is not None and not (isinstance(s, (int, np.integer)) and not isinstance(s, bool)):
+        if s is not None and not _is_index(s):
             x = S0[k] * scene.canonical[k] + P0[k]
             heights[k] = support_height(s, x[:, [0, 2]].min(axis=0), x[:, [0, 2]].max(axis=0))
     logS = torch.tensor(np.log(S0), dtype=scene.dtype, requires_grad=True)
@@ -633,10 +647,8 @@ def optimise_placement(
     def params():
         S = torch.exp(logS)
         P = P0_t + unit * dP
-        ys = _resting_y(S, scene, supports, P, heights)
-        if any(y is not None for y in ys):
-            P = torch.stack([torch.stack([P[k, 0], ys[k], P[k, 2]]) if ys[k] is not None else P[k]
-                             for k in range(K)])  # fmt: skip
+        if any(x is not None for x in supports):
+            P = _resting(P, S, scene, supports, heights)
         return S, P
 
     plan = {
