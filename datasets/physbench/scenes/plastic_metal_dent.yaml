@@ -9,7 +9,7 @@ objects:
 - name: bar
   shape:
     box:
-      extents: [0.3, 0.05, 0.06]
+      extents: [0.24, 0.1, 0.1]
   position: [0, 0.35, 0]
   color: [0.55, 0.55, 0.6]
   material: {kind: plastic, E: 500000.0, nu: 0.35, density: 2700, yield_stress: 20000.0, hardening: 0.5}
