@@ -142,25 +142,37 @@ CHUNK_BYTES = 4 << 20
 def storage_encoding(var) -> dict[str, Any]:
     """How one variable is stored: chunked along its first dimension (time, frames) with
     whole trailing dimensions, about ``CHUNK_BYTES`` a chunk, so a frame is one chunk
-    read; bit-shuffled zstd (Blosc); bit-rounded where ``KEEPBITS_ATTR`` says so."""
+    read; bit-rounded where ``KEEPBITS_ATTR`` says so; compressed with zstd, byte-wise
+    or after a bit shuffle, whichever makes the first chunk smaller (images with flat
+    regions favour plain zstd, particle arrays the shuffle). A function of the data, so
+    equal data are equal bytes."""
     if var.ndim == 0 or var.dtype.kind not in "fiub" or var.size == 0:
         return {}
-    from zarr.codecs import BloscCodec
+    from zarr.codecs import BloscCodec, ZstdCodec
 
-    enc: dict[str, Any] = {
-        "compressors": [BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle")]
-    }
-    frame = var.dtype.itemsize * int(np.prod(var.shape[1:], dtype=np.int64))
-    if var.chunks is None:  # a dask-backed variable is written in its own chunks
-        enc["chunks"] = (int(max(1, min(var.shape[0], CHUNK_BYTES // max(frame, 1)))),) + tuple(
-            int(n) for n in var.shape[1:]
-        )
     keep = var.attrs.get(KEEPBITS_ATTR)
-    if keep is not None and var.dtype.kind == "f":
+    keep = int(keep) if keep is not None and var.dtype.kind == "f" else None
+    enc: dict[str, Any] = {"compressors": [ZstdCodec(level=5)]}
+    if keep is not None:
         from zarr.codecs.numcodecs import BitRound
 
         _quiet()
-        enc["filters"] = [BitRound(keepbits=int(keep))]
+        enc["filters"] = [BitRound(keepbits=keep)]
+    if var.chunks is not None:  # a dask-backed variable is written in its own chunks
+        return enc
+    frame = var.dtype.itemsize * int(np.prod(var.shape[1:], dtype=np.int64))
+    rows = int(max(1, min(var.shape[0], CHUNK_BYTES // max(frame, 1))))
+    enc["chunks"] = (rows,) + tuple(int(n) for n in var.shape[1:])
+    if var.dtype.itemsize > 1:
+        import numcodecs
+
+        sample = np.ascontiguousarray(np.asarray(var.values[:rows]))
+        if keep is not None:
+            sample = numcodecs.BitRound(keep).encode(sample)
+        plain = len(numcodecs.Zstd(level=5).encode(sample))
+        shuffled = len(numcodecs.Blosc("zstd", 5, numcodecs.Blosc.BITSHUFFLE).encode(sample))
+        if shuffled < plain:
+            enc["compressors"] = [BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle")]
     return enc
 
 

@@ -26,9 +26,7 @@ from nodes import background as B
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = (
-    "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM; 3: alpha, depth to 12 bits
-)
+VERSION = "3"  # 2: SH carried and rotated; rigid Gaussians about the body COM; 3: alpha, depth stored to 10 mantissa bits
 
 
 class FrameBuilder:
@@ -264,16 +262,16 @@ def _arrays(view, rgb, alpha, depth, frames):
             rgb,
             {"long_name": f"{view} view, 8-bit sRGB as encoded in the video"},
         ),
-        # Stored to 12 mantissa bits (2.4e-4 relative: finer than the video's 8 bits, 0.7 mm
-        # of depth at 3 m); about 3x smaller (docs/engine.md).
-        f"{view}_alpha": ((f, y, x), alpha, {KEEPBITS_ATTR: 12}),
+        # Stored to 10 mantissa bits, a float16's precision (1e-3 relative: finer than the
+        # video's 8 bits; 3 mm of depth at 3 m); 2.6x smaller than float32 (docs/engine.md).
+        f"{view}_alpha": ((f, y, x), alpha, {KEEPBITS_ATTR: 10}),
         f"{view}_depth": (
             (f, y, x),
             depth,
             {
                 "units": "m",
                 "long_name": "expected camera-z depth (0 where alpha = 0)",
-                KEEPBITS_ATTR: 12,
+                KEEPBITS_ATTR: 10,
             },
         ),
         f"{view}_sim_frame": (
