@@ -88,6 +88,8 @@ class Tick:
 
 def fmt_duration(s: float) -> str:
     """``40 s``, ``8 min``, ``1.5 h``: a human figure for estimates and ETAs."""
+    if s < 1:
+        return "<1 s"
     if s < 90:
         return f"{s:.0f} s"
     if s < 90 * 60:

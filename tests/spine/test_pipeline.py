@@ -321,3 +321,44 @@ def test_video_paths_of_a_built_scene(examples_store):
     v = video_paths(store, "bounce")
     assert {"reference.mp4", "orbit.mp4"} <= set(v) and all(Path(p).is_file() for p in v.values())
     assert video_paths(store, "no_such_scene") == {}
+
+
+def test_momentum_error_is_computed_where_defined_and_omitted_with_a_reason(examples_store):
+    """Objects dropped from a height have free-flight frames: their momentum error is
+    computed for rigid and MPM alike; scenes that start in contact omit it and say why."""
+    from cp4d_graph import open_scene
+
+    store, _ = examples_store
+    for name in ("bounce", "jelly_drop"):
+        q = open_scene(str(store), name)["metrics"]
+        assert "momentum_error" in q and float(q["momentum_error"]) < 1e-6, name
+        assert "momentum_error" not in q.attrs
+    for path in EXAMPLE_FILES:
+        q = open_scene(str(store), path.stem)["metrics"]
+        if "momentum_error" in q:
+            assert np.isfinite(float(q["momentum_error"])), path.stem
+        else:
+            assert q.attrs["momentum_error"].startswith("not defined: "), path.stem
+    q = open_scene(str(store), "sand_pile")["metrics"]  # a column standing on the ground
+    assert "momentum_error" not in q and "in contact from frame 0" in q.attrs["momentum_error"]
+
+
+def test_estimate_rates_calibrate_from_the_built_scenes(examples_store):
+    """Each simulate records its work (particles x substeps) and the store's measured
+    rates are that work over the solver's wall time."""
+    from cp4d_graph import open_scene
+    from nodes.estimate import measured_rates, solver_work
+    from nodes.pipeline import PIPELINE
+
+    store, _ = examples_store
+    from cp4d_graph.store import ArtifactStore
+
+    rates = measured_rates(ArtifactStore(str(store)))
+    assert {"mpm", "pbd", "rigid"} <= set(rates) and all(r > 0 for r in rates.values())
+    sim = open_scene(str(store), "jelly_drop")["simulate"]
+    meta = sim.attrs["cp4d"]["meta"]
+    assert meta["work_units"]["mpm"] == sim.sizes["particle"] * int(sim["substeps_mpm"].sum())
+    # The estimate's particle count is the simulated one.
+    scene = PIPELINE.load_scene(EXAMPLES / "jelly_drop.yaml", {}, CI)
+    (w,) = solver_work(dict(scene.params))
+    assert w.particles == sim.sizes["particle"] and w.frames == sim.sizes["time"] - 1
