@@ -296,7 +296,7 @@ def test_file_parameters_are_resolved_and_hashed_by_content(tmp_path, counts):
     second = build(FILE_PIPELINE, sc, store, progress=False)
     assert second.executed == 1 and float(open_scene(store, "f")["checksum"]["sum"]) == 10.0
     ev = second.events[0]
-    assert ev.reason == MissReason.PARAMS_CHANGED and ev.detail.startswith("table:")
+    assert ev.reason == MissReason.PARAMS_CHANGED and ev.detail.startswith("table.sha256: ")
     assert (
         first.records["f"]["stages"]["checksum"]["key"]
         != second.records["f"]["stages"]["checksum"]["key"]
