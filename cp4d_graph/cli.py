@@ -252,8 +252,9 @@ def _cmd_build(args, dataset: bool) -> int:
         scenes = [pipe.load_prompt(" ".join(target.split()), {}, overrides, None)]
     else:
         if not Path(target).exists():
-            what = "dataset file" if dataset else "scene file (or a prompt of 3 or more words)"
-            raise ConfigError(f"{target}: no such {what}")
+            what = "dataset file" if dataset else "scene file"
+            hint = "" if dataset else " (give a scene file, or a prompt of 3 or more words)"
+            raise ConfigError(f"{target}: {what} not found{hint}")
         scenes = load_scenes(pipe, target, dataset, overrides)
     if not dataset:
         _print_estimate(pipe, scenes, store, args)
@@ -302,7 +303,7 @@ def _print_estimate(pipe, scenes, store, args, out=sys.stderr) -> None:
         if not isinstance(sc, Scene) or sc.name not in todo:
             continue
         try:
-            got = pipe.estimate(dict(sc.params), threads or 1, rates)
+            got = pipe.estimate(dict(sc.params), threads or 1, rates, root=sc.root)
         except Exception as exc:  # noqa: BLE001 - an estimate never stops a run
             print(f"cp4d: {sc.name}: no estimate ({type(exc).__name__}: {exc})", file=out)
             continue

@@ -181,7 +181,9 @@ def params_from_index(rec: dict) -> dict:
         d = out
         *head, last = path.split(".")
         for k in head:
-            d = d.setdefault(k, {})
+            if not isinstance(d.get(k), dict):  # a parent keyed as null by another node
+                d[k] = {}
+            d = d[k]
         if not (isinstance(d.get(last), dict) and isinstance(value, dict)):
             d[last] = copy.deepcopy(value)
     return out

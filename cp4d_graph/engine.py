@@ -722,9 +722,13 @@ def build(
     ]
     # Scene names are checked and --only applied once, for both phases.
     scenes = select_scenes(scenes, only)
-    # How many chains can run at once: one per scene (when scenes are fewer than cores,
-    # the solvers get the rest as Numba threads).
-    width = max(1, sum(isinstance(s, Scene) for s in scenes))
+    # How many chains can run at once: one per scene with work (scenes sharing every key
+    # are one chain; a prompt scene counts as one until planned). When they are fewer than
+    # the cores, the solvers get the rest as Numba threads.
+    plain = [s for s in scenes if isinstance(s, Scene) and not s.expand]
+    dry = plan(pipeline, plain, store, verify=False, nodes=rest_nodes) if plain else None
+    width = len({spec.scene for spec in dry.tasks.values()}) if dry else 0
+    width = max(1, width + sum(isinstance(s, Scene) and s.expand for s in scenes))
     if scheduler:
         tplan = None
         nthreads = numba_threads or 1

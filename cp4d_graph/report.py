@@ -317,7 +317,8 @@ def scene_row(store: ArtifactStore, name: str, out: Path, tags: dict) -> Row:
         m = arts["metrics"]
         row.values.update(metrics_valid=bool(m["valid"].values), energy_gain=_f(m["energy_gain"].values),
                           max_penetration_m=_f(m["max_penetration"].values),
-                          momentum_error=_f(m["momentum_error"].values),
+                          # omitted (with the reason in attrs) where it is not defined
+                          momentum_error=_f(m["momentum_error"].values) if "momentum_error" in m else float("nan"),
                           volume_change=_nanmax(m["volume_change"].values))  # fmt: skip
     if "evaluate" in arts:
         e = arts["evaluate"]

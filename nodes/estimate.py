@@ -53,12 +53,15 @@ def _fall_speed(initial: dict, ground: dict | None, gravity, duration: float) ->
     return v0 + g * duration
 
 
-def solver_work(params: dict[str, Any]) -> list[SolverWork]:
-    """The work of each solver the scene needs, from its engine parameters."""
+def solver_work(params: dict[str, Any], root=None) -> list[SolverWork]:
+    """The work of each solver the scene needs, from its engine parameters (asset paths
+    in them are relative to ``root``, the scene file's directory)."""
     from nodes.lift import lattice, particle_spacings
-    from nodes.shapes import shape_from_params
+    from nodes.shapes import shape_from_params, with_asset_paths
 
     objects, geometry = params["objects"], params["geometry"]
+    if root is not None:
+        geometry = with_asset_paths(geometry, root)
     initial, materials = params["initial"], params["materials"]
     settings, preset = params["settings"], params["preset"]["simulate"]
     fps = int(params["time"]["fps"])
@@ -180,20 +183,23 @@ def at_preset(params: dict[str, Any], name: str) -> dict[str, Any]:
 
 
 def describe(
-    params: dict[str, Any], numba_threads: int = 1, rates: dict[str, float] | None = None
+    params: dict[str, Any],
+    numba_threads: int = 1,
+    rates: dict[str, float] | None = None,
+    root=None,
 ) -> tuple[str, float] | None:
     """(``simulate: ~8 min at standard (draft: ~40 s) [work]``, seconds), or None when
     the scene simulates nothing."""
     from cp4d_graph.progress import fmt_duration
 
-    work = solver_work(params)
+    work = solver_work(params, root)
     if not work:
         return None
     s = estimate_seconds(work, numba_threads, rates)
     preset = params["preset"]["simulate"]
     text = f"simulate: ~{fmt_duration(s)} at {preset}"
     if preset != "draft":
-        d = estimate_seconds(solver_work(at_preset(params, "draft")), numba_threads, rates)
+        d = estimate_seconds(solver_work(at_preset(params, "draft"), root), numba_threads, rates)
         text += f" (draft: ~{fmt_duration(d)})"
     what = "; ".join(
         f"{w.solver}: {w.particles:,} {'bodies' if w.solver == 'rigid' else 'particles'} x "

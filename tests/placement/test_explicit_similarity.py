@@ -61,8 +61,11 @@ def test_a_similarity_scaled_ball_falls_under_g_from_its_placed_height(tmp_path)
     np.testing.assert_allclose(y[free], h - 0.5 * g * t[free] ** 2, atol=4e-3)
     landed = t[np.flatnonzero(y <= r + 2e-3)[0]]
     assert abs(landed - t_hit) <= 1.5 / 60
-    # compose only assembles: no transform of the simulated object is stored or applied.
-    assert not any(v.startswith("similarity") for v in arts["compose"].data_vars)
+    # compose only assembles: the one transform it may apply is refine's dGamma (a render
+    # offset, zero here), never a scale or a placement of the simulated object.
+    comp = arts["compose"]
+    np.testing.assert_array_equal(comp["similarity_scale"].values, 1.0)
+    np.testing.assert_array_equal(comp["similarity_translation"].values, 0.0)
 
 
 def test_placed_params_scale_every_shape_and_put_the_origin_at_P():

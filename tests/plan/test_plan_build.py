@@ -79,13 +79,14 @@ def test_motion_edit_recomputes_plan_and_simulate_not_lift(tmp_path):
     a = prompt_file(tmp_path, "a", "On a wooden floor, a steel ball falls.", **fields)
     r1 = build(PIPELINE, load_scenes(PIPELINE, a, False), str(store), until=["simulate"],
                progress=False)  # fmt: skip
-    assert r1.ok and executed(r1, "edit") == {"plan", "lift", "simulate"}
+    assert r1.ok and executed(r1, "edit") == {"plan", "lift", "refine", "simulate"}
     b = prompt_file(tmp_path, "b", "On a wooden floor, a steel ball is thrown.", **fields)
     r2 = build(PIPELINE, load_scenes(PIPELINE, b, False), str(store), until=["simulate"],
                progress=False)  # fmt: skip
     assert r2.ok
-    assert executed(r2, "edit") == {"plan", "simulate"}
-    assert r2.executed == 2
+    # refine starts from the new initial conditions (a pass-through without guidance)
+    assert executed(r2, "edit") == {"plan", "refine", "simulate"}
+    assert r2.executed == 3
     st = index(store, "edit")["stages"]
     assert st["lift"]["event"]["kind"] == "hit"
     assert st["simulate"]["event"]["reason"] == "params-changed"
@@ -160,14 +161,19 @@ def test_infeasible_plan_gets_the_scene_file_error(tmp_path):
                      "position": [0, 0.7, 0],
                      "material": {"kind": "elastic", "E": 1.0e10, "nu": 0.3, "density": 1050}}],
     })  # fmt: skip
-    scenes = [PIPELINE.load_scene(p, {}, {}), PIPELINE.load_scene(explicit, {}, {})]
-    r = build(PIPELINE, scenes, str(store), until=["simulate"], progress=False)
+    # A scene file is refused at load (exit 2); the plan's scene, known only after `plan`,
+    # stops in simulate before any solver work.
+    from cp4d_graph.scene.load import SceneError
+
+    with pytest.raises(SceneError) as file_error:
+        PIPELINE.load_scene(explicit, {}, {})
+    r = build(PIPELINE, [PIPELINE.load_scene(p, {}, {})], str(store), until=["simulate"],
+              progress=False)  # fmt: skip
     e1 = r.records["stiff"]["stages"]["simulate"]["error"]
-    e2 = r.records["stiff_file"]["stages"]["simulate"]["error"]
-    assert e1["type"] == e2["type"] == "InfeasibleSceneError"
+    assert e1["type"] == "InfeasibleSceneError"
     # the same message, naming the object (same size, so the same dx and wave speed)
-    assert e1["message"] == e2["message"]
     assert e1["message"].startswith("object 'cube': E=1e+10 Pa")
+    assert e1["message"] in str(file_error.value)
 
 
 BAD = [
@@ -193,7 +199,7 @@ def test_bad_prompt_input_is_exit_2_with_file_and_line(tmp_path, capsys, doc, me
 
 def test_not_a_file_nor_a_prompt_is_exit_2(tmp_path, capsys):
     assert cli("run", "two words", "--store", str(tmp_path / "s")) == 2
-    assert "no such scene file" in capsys.readouterr().err
+    assert "scene file not found" in capsys.readouterr().err
     bad = write_yaml(tmp_path / "ds.yaml", {"prompts": [{"prompt": "A ball falls.", "colour": 1}]})
     assert cli("build", str(bad), "--store", str(tmp_path / "s")) == 2
 

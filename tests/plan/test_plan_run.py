@@ -11,7 +11,7 @@ import pytest
 
 from .conftest import built_plan, cli, index, write_yaml
 
-STAGES = ["plan", "lift", "simulate", "compose", "render", "metrics"]
+STAGES = ["plan", "lift", "refine", "simulate", "compose", "render", "metrics", "evaluate"]
 KIND_PROMPTS = {
     "rigid": "On a wooden floor, a steel ball falls from a height of 0.3 m.",
     "elastic": "On a wooden table, a jelly cube falls.",

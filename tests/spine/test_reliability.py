@@ -30,7 +30,6 @@ def _with(old: str, new: str, text: str = BOUNCE) -> str:
 # name -> (file content (str or bytes) or None for "no file", expected line or None, words)
 BAD_INPUT = {
     "missing": (None, None, "scene file not found"),
-    "text_prompt": (None, None, "looks like a text prompt"),
     "binary": (b"\x00\xff\xfe\x80name: x\n", 1, "not UTF-8"),
     "binary_later": (BOUNCE.encode() + b"seed: \xff\n", 17, "not UTF-8"),
     "control_char": (_with("name: bounce", "name: bo\x07unce"), 2, "U+0007"),
@@ -62,9 +61,7 @@ BAD_INPUT = {
 def test_bad_input_is_exit_2_with_file_and_line(tmp_path, capsys, case):
     content, line, words = BAD_INPUT[case]
     path = tmp_path / f"{case}.yaml"
-    if case == "text_prompt":
-        path = Path("a red ball falls onto a wooden floor")
-    elif content is not None:
+    if content is not None:
         (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
     (tmp_path / "garbage.ply").write_bytes(
         b"ply\nformat ascii 1.0\nelement vertex 2\nend_header\n1 2\nx\n"
@@ -93,7 +90,8 @@ def _plan_keys(scene_file: Path) -> dict[str, str]:
     from nodes.pipeline import PIPELINE
 
     scene = PIPELINE.load_scene(scene_file.resolve(), {}, {})
-    p = plan(PIPELINE, [scene], ArtifactStore(scene_file.parent / "empty-store"))
+    rest = [n for n in PIPELINE.nodes if n.name not in PIPELINE.prelude]  # a file needs no plan
+    p = plan(PIPELINE, [scene], ArtifactStore(scene_file.parent / "empty-store"), nodes=rest)
     return {stage: p.tasks[tk].key for stage, tk in p.scenes[0].stages.items()}
 
 

@@ -142,7 +142,10 @@ def test_sh_splat_rigid_body_renders_as_transform_splats(tmp_path):
         )
         got = out["reference_rgb"].values[f].astype(int)
         assert np.abs(got - _rgb8(direct.rgb)).max() <= 1, f"frame {f}"
-        np.testing.assert_allclose(out["reference_alpha"].values[f], direct.alpha, atol=1e-5)
+        # alpha is stored to 10 mantissa bits (relative 2^-11)
+        np.testing.assert_allclose(
+            out["reference_alpha"].values[f], direct.alpha, rtol=1e-3, atol=1e-6
+        )
     # SH matter here: dropping them changes the image a lot.
     flat = render(transform_splats(file.drop_vars("sh"), R=q[-1], t=com[-1] - rotation_matrix(q[-1]) @ (com_m + mean)),
                   cam, background=(1, 1, 1))  # fmt: skip

@@ -81,7 +81,7 @@ def test_estimate_scales_with_particles_and_substeps():
 
 
 def test_fluid_estimate_counts_the_emitter():
-    (w,) = solver_work(_params("pour"))
+    (w,) = solver_work(_params("pour"), EXAMPLES)
     from nodes.lift import particle_spacings
 
     p = _params("pour")
