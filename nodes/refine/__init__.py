@@ -111,7 +111,7 @@ def refine(ctx, lift, *, config, budget, prompt, **sim):
     times: list[float] = []
     if params:
         u, hist, fd_err, times = _optimise_theta(
-            lift, sim, params, guidance, cam, frames, budget, prompt, seed, workers
+            lift, sim, params, guidance, cam, frames, budget, prompt, seed, workers, ctx
         )
     refined = apply_theta(materials, params, u)
     labels = [p.label for p in params]
@@ -140,7 +140,7 @@ def refine(ctx, lift, *, config, budget, prompt, **sim):
     if mode != "none":
         from nodes.refine.video import simulate_scene
 
-        simd = simulate_scene(lift, {**{a: sim[a] for a in _SIM}, "materials": refined})
+        simd = simulate_scene(lift, {**{a: sim[a] for a in _SIM}, "materials": refined}, ctx)
         if mode == "geometric":
             from nodes.refine.contact import phantom_contact
 
@@ -170,7 +170,7 @@ def refine(ctx, lift, *, config, budget, prompt, **sim):
     return Artifact(data=ds, meta=meta)
 
 
-def _optimise_theta(lift, sim, params, guidance, cam, frames, budget, prompt, seed, workers):
+def _optimise_theta(lift, sim, params, guidance, cam, frames, budget, prompt, seed, workers, ctx):
     from nodes.refine.fd import Adam, FDCheck, central_derivatives, central_points, chain, run_all
     from nodes.refine.video import render_clip, simulate_scene
 
@@ -178,7 +178,9 @@ def _optimise_theta(lift, sim, params, guidance, cam, frames, budget, prompt, se
     objects = sim["objects"]
 
     def clip_at(u):
-        simd = simulate_scene(lift, {**base, "materials": apply_theta(sim["materials"], params, u)})
+        simd = simulate_scene(
+            lift, {**base, "materials": apply_theta(sim["materials"], params, u)}, ctx
+        )
         return render_clip(lift, simd, objects, cam, frames)
 
     def signal(c):

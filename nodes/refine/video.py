@@ -67,9 +67,10 @@ def render_clip(lift, sim, objects, camera, frames, dGamma=None) -> Clip:
     return Clip(np.asarray(rgb, float), np.asarray(alpha, float), np.asarray(frames))
 
 
-def simulate_scene(lift, sim_params: dict[str, Any]):
-    """The ``simulate`` node's function on in-memory inputs (no store, no key)."""
+def simulate_scene(lift, sim_params: dict[str, Any], ctx=None):
+    """The ``simulate`` node's function on in-memory inputs (no store, no key); ``ctx``
+    (the calling node's) resolves the scene's relative asset paths."""
     from nodes.simulate import simulate
 
-    out = simulate.fn(None, lift, **sim_params)
+    out = simulate.fn(ctx, lift, **sim_params)
     return out.dataset() if hasattr(out, "dataset") else out

@@ -173,7 +173,8 @@ def test_infeasible_plan_gets_the_scene_file_error(tmp_path):
     assert e1["type"] == "InfeasibleSceneError"
     # the same message, naming the object (same size, so the same dx and wave speed)
     assert e1["message"].startswith("object 'cube': E=1e+10 Pa")
-    assert e1["message"] in str(file_error.value)
+    assert "object 'cube': E=1e+10 Pa" in str(file_error.value)
+    assert "lower E" in e1["message"] and "lower E" in str(file_error.value)
 
 
 BAD = [

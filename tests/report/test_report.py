@@ -105,6 +105,7 @@ def test_edit_runs_only_changed_stages_and_report_pairs_them(built, tmp_path, ca
     rep = build(PIPELINE, [scene2], store, progress=False)
     assert rep.ok, errors(rep)
     assert executed_stages(rep, "bounce_thrown") == {
+        "refine",
         "simulate",
         "compose",
         "render",

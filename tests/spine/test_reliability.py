@@ -113,7 +113,7 @@ def test_keys_depend_on_asset_bytes_and_relative_paths_not_on_the_checkout(tmp_p
         write_splats(bg, d / "assets" / "bg.ply")
         (d / "moved.yaml").write_text(text)
     a, b = (_plan_keys(d / "moved.yaml") for d in dirs)
-    assert set(a) == {"lift", "simulate", "compose", "render", "metrics"}
+    assert set(a) == {"lift", "refine", "simulate", "compose", "render", "metrics", "evaluate"}
     assert a == b
     # The asset's bytes are in the key: another mesh changes lift and what follows it.
     with open(dirs[1] / "assets" / "container.obj", "a") as f:

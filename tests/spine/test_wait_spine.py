@@ -83,12 +83,13 @@ def test_estimate_scales_with_particles_and_substeps():
 def test_fluid_estimate_counts_the_emitter():
     (w,) = solver_work(_params("pour"), EXAMPLES)
     from nodes.lift import particle_spacings
+    from nodes.shapes import with_asset_paths
 
     p = _params("pour")
 
     mpm, pbd = p["settings"]["mpm"], p["settings"]["pbd"]
     sp = particle_spacings(
-        p["objects"], p["geometry"], mpm["cells_across"], mpm["particles_per_cell_axis"],
+        p["objects"], with_asset_paths(p["geometry"], EXAMPLES), mpm["cells_across"], mpm["particles_per_cell_axis"],
         pbd["particles_across"],
     )["water"]  # fmt: skip
     assert w.solver == "pbd" and w.particles == int(4.0e-4 * 1.0 / sp**3)
