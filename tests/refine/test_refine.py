@@ -107,6 +107,7 @@ def test_refine_caches_and_recomputes_on_a_guidance_change(tmp_path):
     b = write_scene(tmp_path, BALL, "b1", e="0.7", refine=ref.format(t="other.npy"))
     r = build_files([b], store)
     assert r.ok and executed_stages(r, "b1") == {
+        "evaluate",
         "refine",
         "simulate",
         "compose",
