@@ -143,7 +143,7 @@ def measured_rates(store, limit: int = 50) -> dict[str, float]:
     found: dict[str, list[float]] = {}
     for art in arts:
         try:
-            cp = store.attrs("simulate", art.name)
+            cp = store.attrs("simulate", art.name).get("cp4d", {})
         except Exception:  # noqa: BLE001 - an unreadable artifact just does not calibrate
             continue
         meta, threads = cp.get("meta", {}), max(1, int(cp.get("numba_threads", 1)))
