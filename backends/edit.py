@@ -5,8 +5,9 @@ Backends (registry ``EDIT``, ``make_edit(settings)``):
 - ``procedural`` (the offline default; not a diffusion model): the plan's objects are built
   from the template library (``solvers/templates.py``), shaped (``dims_m`` or ``size_m``
   with the template's proportions) and coloured (``color``) from the plan, laid out on the
-  ground in plan order from left to right (an ``onto``/``into`` relation or ``rest_on``
-  another object stacks it on that object), turned by a seeded yaw, shaded (Lambertian +
+  ground in plan order from left to right (an object stands where its motion starts: on
+  the ground, on what it rests on, or, when it falls or is thrown ``onto``/``into``
+  another object, at rest on that object: ``support_of``), turned by a seeded yaw, shaded (Lambertian +
   ambient from the template's smooth normals, under the plan's light) and rendered as
   surface Gaussians with the project's Numba rasterizer and composited over I_b as opaque
   solids (``opaque_coverage``). It returns I_bf, D_bf, and the ground-truth record (masks,
@@ -78,12 +79,26 @@ def _rot_y(a: float) -> np.ndarray:
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def _support(name: str, obj: Mapping) -> str | None:
-    rel = obj.get("relation") or {}
-    if rel.get("type") in STACKING and rel.get("target"):
-        return str(rel["target"])
+def support_of(name: str, objects: Mapping) -> str | None:
+    """What plan object ``name`` stands on in the composite (None: the ground).
+
+    Stage I draws every object at rest where its motion starts: an object whose motion
+    starts on the ground (``motion.rest_on: ground``: it slides, rolls or is pushed *into*
+    something) stands on the ground; one that rests on another object (``rest_on: <object>``)
+    on that object; one that starts in the air (``rest_on`` unset: it falls, drops or is
+    thrown ``onto``/``into`` a target) is drawn at rest on that target, its drop height being
+    the start offset. The one rule of the generator, the segmenter's layout prior and
+    ``place``'s supports (``nodes.plan.layout.image_support``)."""
+    obj = objects[name]
     rest = (obj.get("motion") or {}).get("rest_on")
-    return None if rest in (None, "ground") else str(rest)
+    if rest == "ground":
+        return None
+    if rest is not None and rest != name:
+        return str(rest)
+    rel = obj.get("relation") or {}
+    if rel.get("type") in STACKING and rel.get("target") and rel["target"] != name:
+        return str(rel["target"])
+    return None
 
 
 def layout(objects: Mapping, camera: Camera, target, seed: int) -> list[Placed]:
@@ -103,14 +118,14 @@ def layout(objects: Mapping, camera: Camera, target, seed: int) -> list[Placed]:
         if col.shape != (3,) or not ((col >= 0) & (col <= 1)).all():
             raise ConfigError(f"plan.objects.{name}.color must be 3 numbers in [0, 1], got {col}")
         shaped[name] = (tpl, dims, yaws, col)
-    for name, obj in objects.items():
-        sup = _support(name, obj)
+    for name in objects:
+        sup = support_of(name, objects)
         if sup is not None and sup not in objects:
             raise ConfigError(
                 f"plan.objects.{name}: it rests on {sup!r}, which is not one of the plan's "
                 f"objects ({', '.join(objects)})"
             )
-    base = [(n, j) for n in objects if _support(n, objects[n]) is None
+    base = [(n, j) for n in objects if support_of(n, objects) is None
             for j in range(len(shaped[n][2]))]  # fmt: skip
     if not base:
         raise ConfigError("plan.objects: every object rests on another; one must be on the ground")
@@ -130,7 +145,7 @@ def layout(objects: Mapping, camera: Camera, target, seed: int) -> list[Placed]:
     pending = [n for n in objects if n not in placed]
     for _ in range(len(pending)):  # stacked objects, each on its (already placed) support
         for n in list(pending):
-            sup = _support(n, objects[n])
+            sup = support_of(n, objects)
             if sup in placed:
                 tpl, dims, yaws, col = shaped[n]
                 for j, yaw in enumerate(yaws):  # instance j on the support's j-th copy

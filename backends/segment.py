@@ -31,7 +31,7 @@ import numpy as np
 from scipy import ndimage as ndi
 from scipy.optimize import linear_sum_assignment
 
-from backends.edit import instance_count
+from backends.edit import instance_count, support_of
 from solvers.errors import ConfigError
 
 
@@ -135,29 +135,30 @@ def foreground_image(image_bf: np.ndarray, masks: np.ndarray) -> np.ndarray:
     return out
 
 
-def _support(obj: Mapping) -> str | None:
-    rel = obj.get("relation") or {}
-    if rel.get("type") in ("onto", "into") and rel.get("target"):
-        return str(rel["target"])
-    rest = (obj.get("motion") or {}).get("rest_on")
-    return None if rest in (None, "ground") else str(rest)
-
-
 def _position_cost(centroids: np.ndarray, names: Sequence[str], objects: Mapping) -> np.ndarray:
     """(regions, objects) cost of the plan's layout: ground objects in plan order from left
-    to right; a stacked object above its support."""
-    base = [n for n in names if _support(objects[n]) is None]
+    to right; a stacked object above its support (its stack level, 0 on the ground, ranks
+    the regions from the bottom of the image up)."""
+    base = [n for n in names if support_of(n, objects) is None]
     rank = {n: i for i, n in enumerate(base)}
+
+    def level(n: str, depth: int = 0) -> int:
+        sup = support_of(n, objects)
+        return 0 if sup not in objects or depth > len(objects) else 1 + level(sup, depth + 1)
+
+    distinct = sorted({level(n) for n in names})
+    levels = {n: distinct.index(level(n)) for n in names}  # among these regions' objects
+    top = len(distinct) - 1
     x = centroids[:, 1]
     order = np.argsort(np.argsort(x))  # region rank by image x
+    up = np.argsort(np.argsort(-centroids[:, 0]))  # region rank from the image's bottom
     nb = max(len(base), 1)
     cost = np.zeros((len(centroids), len(names)))
     for k, n in enumerate(names):
-        sup = _support(objects[n])
-        if sup is None:
-            cost[:, k] = np.abs(order / max(len(x) - 1, 1) - rank[n] / max(nb - 1, 1))
-        else:  # stacked: rewards regions high in the image (small y)
-            cost[:, k] = centroids[:, 0] / max(centroids[:, 0].max(), 1.0)
+        if top > 0:  # a stack: the level from the bottom up
+            cost[:, k] += np.abs(up / max(len(x) - 1, 1) - levels[n] / top)
+        if n in rank and nb > 1:
+            cost[:, k] += np.abs(order / max(len(x) - 1, 1) - rank[n] / max(nb - 1, 1))
     return cost
 
 
@@ -202,7 +203,9 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
             out[k] = np.isin(lab, keep + 1)
             continue
         if len(regions) < len(members):  # like-coloured objects that touch: split
-            lab, regions = _split_by_position(lab, regions, len(members))
+            group_names = {names[k] for k in members}
+            stacked = any(support_of(names[k], objects) in group_names for k in members)
+            lab, regions = _split_by_position(lab, regions, len(members), stacked)
             cents = np.array(ndi.center_of_mass(np.ones_like(lab), lab, regions + 1)).reshape(-1, 2)
         pc = _position_cost(cents, [names[k] for k in members], objects)
         ri, ci = linear_sum_assignment(pc)
@@ -211,18 +214,56 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
     return out
 
 
-def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int):
-    """Split the labelled regions into k by 2D k-means on pixel positions (seeded from
-    the x quantiles), for touching objects that colour cannot tell apart."""
+def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int, stacked: bool = False):
+    """Split the labelled regions into k, for touching objects that colour cannot tell apart:
+    a k-component Gaussian mixture on pixel positions (EM, full covariances), seeded from
+    the layout: the x quantiles for objects side by side, the y quantiles (top to bottom)
+    when one of them is stacked on another. Unlike k-means, whose boundaries bisect the
+    centres, the mixture's covariances and weights let a small object on a large one (a
+    block on a crate) keep its own compact blob instead of half of the union."""
     sel = np.isin(lab, regions + 1)
     ys, xs = np.nonzero(sel)
     X = np.stack([ys, xs], 1).astype(np.float64)
-    c = np.stack([np.full(k, ys.mean()), np.quantile(xs, (np.arange(k) + 0.5) / k)], 1)
-    for _ in range(20):
-        a = np.argmin(((X[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
-        c = np.stack([X[a == j].mean(0) if (a == j).any() else c[j] for j in range(k)])
+    q = (np.arange(k) + 0.5) / k
+    if stacked:
+        mu = np.stack([np.quantile(ys, q), np.full(k, xs.mean())], 1)
+    else:
+        mu = np.stack([np.full(k, ys.mean()), np.quantile(xs, q)], 1)
+    # Start from the hard k-means split of those seeds (a few sweeps), then EM.
+    for _ in range(5):
+        a = np.argmin(((X[:, None, :] - mu[None]) ** 2).sum(-1), axis=1)
+        mu = np.stack([X[a == j].mean(0) if (a == j).any() else mu[j] for j in range(k)])
+    R = np.eye(k)[a]
+    for _ in range(50):
+        w = R.sum(0) + 1e-9
+        mu = (R.T @ X) / w[:, None]
+        logp = np.empty((len(X), k))
+        for j in range(k):
+            d = X - mu[j]
+            C = (R[:, j, None] * d).T @ d / w[j] + np.eye(2)  # +1 px^2: never degenerate
+            Ci = np.linalg.inv(C)
+            logp[:, j] = (np.log(w[j] / len(X)) - 0.5 * np.log(np.linalg.det(C))
+                          - 0.5 * np.einsum("ni,ij,nj->n", d, Ci, d))  # fmt: skip
+        logp -= logp.max(1, keepdims=True)
+        Rn = np.exp(logp)
+        Rn /= Rn.sum(1, keepdims=True)
+        if np.abs(Rn - R).max() < 1e-4:
+            R = Rn
+            break
+        R = Rn
+    a = np.argmax(R, axis=1)
     out = np.zeros_like(lab)
     out[ys, xs] = a + 1
+    # Each component keeps its largest connected piece; stray pixels join the neighbour.
+    for j in range(k):
+        cl, n = ndi.label(out == j + 1)
+        if n > 1:
+            sizes = ndi.sum(np.ones_like(cl), cl, index=np.arange(1, n + 1))
+            out[(cl > 0) & (cl != int(np.argmax(sizes)) + 1)] = 0
+    lost = sel & (out == 0)
+    if lost.any():
+        _, (iy, ix) = ndi.distance_transform_edt(out == 0, return_indices=True)
+        out[lost] = out[iy[lost], ix[lost]]
     return out, np.arange(k)
 
 

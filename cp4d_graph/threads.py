@@ -76,11 +76,32 @@ def plan_threads(
     return ThreadPlan(cores, procs, threads, numba_threads)
 
 
+_BLAS_LIMIT = None  # the process-wide threadpoolctl limit, once set
+
+
+def single_threaded_blas() -> None:
+    """Make BLAS (numpy's OpenBLAS) single-threaded in this process, once.
+
+    Two task threads calling a threaded OpenBLAS at once can deadlock: a physbench build
+    hung for 20 minutes with both render threads in ``dgemm`` (one spinning in
+    ``exec_blas``, one on its mutex; numpy#17752, OpenBLAS#1844). cp4d's BLAS calls are
+    small (3x3 to Nx3 products); its parallelism is the Dask threads and Numba's, so BLAS
+    threads add nothing but that hazard and oversubscription."""
+    global _BLAS_LIMIT
+    if _BLAS_LIMIT is None:
+        from threadpoolctl import threadpool_limits
+
+        _BLAS_LIMIT = threadpool_limits(limits=1, user_api="blas")
+
+
 def apply_numba_threads(n: int) -> None:
-    """Limit the calling thread's Numba (and torch, if loaded) parallelism to ``n``."""
+    """Limit the calling thread's Numba (and torch, if loaded) parallelism to ``n``; BLAS
+    is single-threaded (:func:`single_threaded_blas`)."""
     import sys
 
     import numba
+
+    single_threaded_blas()
 
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
     torch = sys.modules.get("torch")

@@ -23,7 +23,7 @@ from cp4d_graph.contract import Artifact, node, param
 from nodes.plan.estimate import estimate
 from nodes.plan.layout import scene_document
 
-VERSION = "1"
+VERSION = "2"  # 2: a spin on a target rests on it (motion.rest_on)
 
 
 def check_split(split: Any, who: str) -> None:

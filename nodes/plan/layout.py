@@ -140,7 +140,7 @@ def layout(plan: dict[str, Any]) -> None:
         elif verb == "spin":
             spin = [0.0, 8.0, 0.0]
             pos[1] = top + hh
-            rest_on = "ground"
+            rest_on = "ground" if not top else targets[0]
         elif verb == "pour":
             pos = [pos[0], top + 0.5, 0.0]
             t_event = 0.8
@@ -175,15 +175,13 @@ def layout(plan: dict[str, Any]) -> None:
 
 # --------------------------------------------------------------------------- Stage I view
 def image_support(name: str, objects: dict[str, Any]) -> str | None:
-    """The object another one stands on in the composite I_bf (Stage I draws every object
-    at rest: on its ``onto``/``into`` target or an object it rests on, else the ground).
-    The same rule as the procedural generator's (backends/edit.py ``_support``)."""
-    o = objects[name]
-    rel = o.get("relation") or {}
-    if rel.get("type") in ("onto", "into") and rel.get("target") in objects:
-        return str(rel["target"])
-    rest = (o.get("motion") or {}).get("rest_on")
-    return str(rest) if rest in objects and rest != name else None
+    """The plan object ``name`` stands on in the composite I_bf (None: the ground): the
+    procedural generator's rule (``backends.edit.support_of``: where its motion starts),
+    for a support that is one of the plan's objects."""
+    from backends.edit import support_of
+
+    sup = support_of(name, objects)
+    return sup if sup in objects else None
 
 
 def rest_heights(plan: dict[str, Any]) -> dict[str, float]:

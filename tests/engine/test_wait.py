@@ -175,6 +175,19 @@ def test_thread_plan_gives_a_single_scene_every_core(tmp_path):
     assert (two.threads.threads, two.threads.numba_threads) == (2, 1)
 
 
+def test_tasks_run_with_single_threaded_blas(tmp_path):
+    # Two render threads in a threaded OpenBLAS deadlocked a physbench build (numpy#17752):
+    # after a build's first task, every BLAS pool of the process has one thread.
+    from threadpoolctl import threadpool_info
+
+    from tests.engine.toy_pipeline import THREADS_PIPELINE
+
+    np.ones((64, 64)) @ np.ones((64, 64))  # numpy's BLAS is loaded
+    build(THREADS_PIPELINE, [Scene("b", {}, tmp_path)], tmp_path / "b", cores=2, progress=False)
+    blas = [i for i in threadpool_info() if i["user_api"] == "blas"]
+    assert blas and all(i["num_threads"] == 1 for i in blas), blas
+
+
 def test_bad_until_writes_no_store(tmp_path, capsys):
     ds = write_dataset(tmp_path, {"s0": {"size": {"n": 4}}})
     store = tmp_path / "never"

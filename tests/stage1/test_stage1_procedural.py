@@ -59,6 +59,46 @@ def test_like_coloured_objects_are_told_apart_by_position(tmp_path):
     assert np.nonzero(M[0])[1].mean() < np.nonzero(M[1])[1].mean()
 
 
+def test_like_coloured_stack_is_split_top_from_bottom(tmp_path):
+    # A red ball dropped onto a red box (physbench's multi_drop_on_stack): Stage I draws the
+    # ball at rest on the box, one region of one colour. The split is seeded top to bottom
+    # and the ball (stack level 1) takes the upper part; before, a left/right k-means cut
+    # gave each object half of both and the ball the lower half (IoU 0.0 / 0.08).
+    p = two_object_params(96)
+    objs = p["plan"]["objects"]
+    objs["box"].update(color=[0.78, 0.12, 0.1], size_m=0.25)
+    objs["ball"]["relation"] = {"type": "onto", "target": "box"}
+    rep = build(PIPELINE, [Scene("stack", p, tmp_path)], tmp_path / "s", progress=False,
+                until=["segment", "stage1_truth"])  # fmt: skip
+    assert rep.ok, rep.records
+    arts = open_scene(tmp_path / "s", "stack")
+    M, Mt = arts["segment"]["M_f"].values, arts["stage1_truth"]["mask"].values
+    assert np.nonzero(Mt[0])[0].mean() < np.nonzero(Mt[1])[0].mean()  # the ball is on top
+    assert iou(M[0], Mt[0]) >= 0.7 and iou(M[1], Mt[1]) >= 0.7
+    assert np.nonzero(M[0])[0].mean() < np.nonzero(M[1])[0].mean()
+
+
+def test_an_object_pushed_into_another_stands_on_the_ground():
+    # "a puck slides into another puck": the relation 'into' names what it hits, not what
+    # it stands on; its motion starts on the ground (rest_on: ground), so Stage I draws both
+    # on the ground side by side and place snaps both onto the ground plane. A dropped
+    # object (rest_on unset) is drawn at rest on its onto/into target.
+    from backends.edit import support_of
+    from nodes.plan.layout import image_support
+
+    objs = {
+        "puck": {"motion": {"rest_on": "ground"}, "relation": {"type": "into", "target": "puck_2"}},
+        "puck_2": {"motion": {"rest_on": "ground"}, "relation": {"type": None, "target": None}},
+        "ball": {"motion": {"rest_on": None}, "relation": {"type": "onto", "target": "box"}},
+        "box": {"motion": {"rest_on": "ground"}, "relation": {}},
+        "block": {"motion": {"rest_on": "box"}, "relation": {"type": "onto", "target": "box"}},
+    }
+    assert support_of("puck", objs) is None and image_support("puck", objs) is None
+    assert support_of("puck_2", objs) is None
+    assert support_of("ball", objs) == "box" and image_support("ball", objs) == "box"
+    assert support_of("block", objs) == "box"
+
+
 def test_counts_and_drop_heights_are_drawn(tmp_path):
     """Two red balls (one plan object, count 2) and a blue box dropped from 0.15 m: I_bf
     shows both balls (one mask of two pieces: one mask per plan object, as place reads)
