@@ -32,6 +32,14 @@ it beside this tree IN THIS PROCESS, alternating blocks of 5 substeps in a rotat
 loaded machine (a checkout loaded twice agrees within 1-3%, measured at load 23). Make
 the checkouts with `git archive c206d37 | tar -x -C /tmp/mpm_c206`.
 
+      python benchmarks/mpm_granular_speed.py --inprocess c206d37=/tmp/mpm_c206 --frames 3
+          [--scenes snowball,snow_block]
+the same, but each engine advances whole frames (advance_frame) from the cached state with
+its OWN substeps (its own wave and CFL bounds), alternating frame by frame: CPU and wall s
+per simulated frame and the substeps per frame. This is the comparison for a change to the
+stable dt (the snow hardening cap, constitutive.HARDEN_MAX), which the fixed-dt substep
+clips cannot show; the engines' states then diverge, so mean y and min J_p are printed.
+
       python benchmarks/mpm_granular_speed.py --interleaved [--substeps 30] [--threads 1]
 runs only after and reference, in this process, alternating every 5 substeps, timed in CPU
 time: on a heavily shared machine one sequential sample per engine is noise, this is not.
@@ -191,6 +199,43 @@ def inprocess(name: str, st: dict, substeps: int, pkgs: list[str], block: int = 
     }
 
 
+def inprocess_frames(name: str, st: dict, frames: int, pkgs: list[str]) -> dict:
+    """Every engine in this process from the same state, each advancing whole frames
+    (advance_frame: its OWN substep count from its own wave and CFL bounds), alternating
+    frame by frame in a rotating order: CPU and wall seconds per simulated frame and the
+    substeps each engine took (what a change to the stable dt, e.g. the snow hardening
+    cap, buys, which the fixed-dt substep clips above cannot show)."""
+    sims = {}
+    for pkg in pkgs:
+        sim = make_scene(name, pkg)
+        load_state(sim, st)
+        sim.substep(float(st["dt"]))  # compile outside the clock
+        load_state(sim, st)
+        sims[pkg] = sim
+    cpu = dict.fromkeys(pkgs, 0.0)
+    wall = dict.fromkeys(pkgs, 0.0)
+    subs = {pkg: [] for pkg in pkgs}
+    for f in range(frames):
+        for i in range(len(pkgs)):
+            pkg = pkgs[(f + i) % len(pkgs)]
+            c0, w0 = time.process_time(), time.perf_counter()
+            d = sims[pkg].advance_frame()
+            cpu[pkg] += time.process_time() - c0
+            wall[pkg] += time.perf_counter() - w0
+            subs[pkg].append(int(d["substeps"]))
+    return {
+        pkg: dict(
+            cpu_s=cpu[pkg] / frames,
+            wall_s=wall[pkg] / frames,
+            substeps=subs[pkg],
+            n_particles=len(sims[pkg].x),
+            mean_y=float(np.asarray(sims[pkg].x[:, 1], float).mean()),
+            min_Jp=float(np.asarray(sims[pkg].Jp, float).min()),
+        )
+        for pkg in pkgs
+    }
+
+
 def time_clip(name: str, st: dict, substeps: int, reference: bool) -> dict:
     sim = make_scene(name)
     load_state(sim, st)
@@ -270,6 +315,19 @@ def main() -> None:
         help="comma-separated checkouts (label=path) run in THIS process beside this tree, "
         "alternating blocks of 5 substeps (e.g. c206d37=/tmp/mpm_c206,17b6563=/tmp/mpm_before5)",
     )
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=0,
+        help="with --inprocess: time N whole frames (each engine its own substeps) per clip "
+        "instead of --substeps fixed-dt substeps",
+    )
+    ap.add_argument(
+        "--starts",
+        default="",
+        help="clip start times in s, comma-separated, for every scene (default: each scene's "
+        "own, STARTS)",
+    )
     ap.add_argument("--cache", default="/tmp/cp4d_mpm_granular_states")
     ap.add_argument("--worker-root", default="", help=argparse.SUPPRESS)
     ap.add_argument("--scene", default="", help=argparse.SUPPRESS)
@@ -283,6 +341,9 @@ def main() -> None:
     if args.threads:
         numba.set_num_threads(args.threads)
     threads = numba.get_num_threads()
+    if args.starts:
+        t0s = tuple(float(t) for t in args.starts.split(","))
+        STARTS.update((name, t0s) for name in args.scenes.split(","))
     cache = Path(args.cache)
     load0 = os.getloadavg()
     rows = []
@@ -296,6 +357,28 @@ def main() -> None:
             pkgs.append(alias)
         labels.append("this tree")
         pkgs.append("solvers")
+        if args.frames:
+            head = " | ".join(f"{lab} CPU / wall s, substeps per frame" for lab in labels)
+            print(f"| scene | frames from | particles | {head} | speed-up CPU (wall) vs "
+                  f"{labels[0]} | mean y | min J_p |")  # fmt: skip
+            print("|---" * (6 + len(labels)) + "|")
+            for name in args.scenes.split(","):
+                for t0 in STARTS[name]:
+                    r = inprocess_frames(name, start_state(name, t0, cache), args.frames, pkgs)
+                    cells = " | ".join(
+                        f"{r[p]['cpu_s']:.2f} / {r[p]['wall_s']:.2f}, "
+                        f"{'+'.join(map(str, r[p]['substeps']))}"
+                        for p in pkgs
+                    )
+                    a, b = r["solvers"], r[pkgs[0]]
+                    sp = f"{b['cpu_s'] / a['cpu_s']:.2f}x ({b['wall_s'] / a['wall_s']:.2f}x)"
+                    ys = " / ".join(f"{r[p]['mean_y']:.5f}" for p in pkgs)
+                    js = " / ".join(f"{r[p]['min_Jp']:.3f}" for p in pkgs)
+                    print(f"| {name} | {t0:g} s, {args.frames} frames | {a['n_particles']:,} | "
+                          f"{cells} | {sp} | {ys} | {js} |", flush=True)  # fmt: skip
+            print(f"\nthreads {threads}, {args.frames} frames per clip, CPU / wall s per frame; "
+                  f"load average {load0} -> {os.getloadavg()}")  # fmt: skip
+            return
         head = " | ".join(f"{lab} CPU / wall ns" for lab in labels)
         print(
             f"| scene | clip from | particles | {head} | speed-up CPU (wall) vs {labels[0]} | mean y |"

@@ -36,9 +36,10 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
+# 7: snow hardening capped at exp(xi (1 - J_p)) <= 10 (solvers/mpm/constitutive.HARDEN_MAX);
 # 6: positions on an absolute 2**-14 grid, F on 2**-10, rigid sorts stable; 5: FC volume barrier,
 # det F <= 0 refused; 4: runs refine's Theta; 3: 16-bit mantissa storage; 2: body_com_offset
-VERSION = "6"
+VERSION = "7"
 
 
 def _n_frames(time: dict) -> int:

@@ -49,10 +49,16 @@ N_COLUMNS = 13
 # Singular values are kept above this in logarithms (Hencky, Drucker-Prager, Neo-Hookean's
 # log J): an inverted or crushed particle then gets a large restoring stress, not a NaN.
 SIG_FLOOR = 1e-6
-# The snow hardening factor exp(xi (1 - J_p)) is clamped to exp(+-HARDEN_EXP_MAX); the
-# per-frame wave bound sees the clamped stiffness, so a crushed snow particle asks for
-# more substeps (and trips the budget check) instead of exploding.
+# The snow hardening factor h = exp(xi (1 - J_p)) is clamped to [exp(-HARDEN_EXP_MAX),
+# HARDEN_MAX]. The upper bound 5 is Hu et al. 2018's (MLS-MPM, the Taichi mpm99 snow:
+# h = max(0.1, min(5, exp(10 (1 - J_p))))); Stomakhin et al. 2013 leave h unbounded.
+# Without it the most compacted particle of a snowball (J_p ~ 0.6 after the impact, h ~ 54)
+# set the wave bound of every particle: 7.4x the wave speed of fresh snow, ~3.3x the
+# substeps of the capped run (docs/mpm.md, issue 18). The wave bound (max_wave_speed2) sees
+# the clamped stiffness, as the stress does, so the CFL safety is unchanged.
 HARDEN_EXP_MAX = 10.0
+HARDEN_MAX = 10.0
+HARDEN_LOG_MAX = math.log(HARDEN_MAX)
 
 
 @njit(cache=True, nogil=True)
@@ -554,7 +560,7 @@ def elastic_fast(model, F, mu, lam, tau, X) -> bool:
 
 @njit(cache=True, nogil=True)
 def snow_hardening(state, xi) -> float:
-    """exp(xi (1 - J_p)), clamped (see HARDEN_EXP_MAX)."""
+    """exp(xi (1 - J_p)), clamped to [exp(-HARDEN_EXP_MAX), HARDEN_MAX]."""
     e = xi * (1.0 - state)
-    e = min(max(e, -HARDEN_EXP_MAX), HARDEN_EXP_MAX)
+    e = min(max(e, -HARDEN_EXP_MAX), HARDEN_LOG_MAX)
     return math.exp(e)

@@ -666,6 +666,9 @@ def max_wave_speed2(Jp, F, mat, mp):
         else:
             c2 = (mp[row, cm.COL_LAM] + 2.0 * mp[row, cm.COL_MU]) / mp[row, cm.COL_RHO]
             if int(mp[row, cm.COL_PLASTIC]) == cm.SNOW:
+                # the same capped h as the stress (cm.HARDEN_MAX): the bound is never looser
+                # than the stiffness P2G applies. (numba's cache keys on this file only, not
+                # on the constitutive module it inlines: edit both when the cap changes.)
                 c2 *= cm.snow_hardening(Jp[p], mp[row, cm.COL_XI])
             elif model == cm.FIXED_COROTATED:
                 c2 *= 1.0 + cm.fc_barrier_stiffness(cm._det3(F[p]))
