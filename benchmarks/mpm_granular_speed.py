@@ -30,7 +30,10 @@ imports each listed checkout's `solvers` package under its own name (load_tree) 
 it beside this tree IN THIS PROCESS, alternating blocks of 5 substeps in a rotating order
 (CPU and wall time per engine): the before/after comparison that survives a shared,
 loaded machine (a checkout loaded twice agrees within 1-3%, measured at load 23). Make
-the checkouts with `git archive c206d37 | tar -x -C /tmp/mpm_c206`.
+the checkouts with `git archive c206d37 | tar -x -C /tmp/mpm_c206`. It also prints the
+substeps per frame each engine's own stable_dt() asks for at the clip's start state, and
+their product with the measured cost: CPU s per simulated frame (the snow hardening cap
+changes the substep count, not the cost of one substep).
 
       python benchmarks/mpm_granular_speed.py --inprocess c206d37=/tmp/mpm_c206 --frames 3
           [--scenes snowball,snow_block]
@@ -49,6 +52,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -169,9 +173,13 @@ def inprocess(name: str, st: dict, substeps: int, pkgs: list[str], block: int = 
     engine, and each engine's mean y and mean J_p after the clip (the same physics)."""
     dt = float(st["dt"])
     sims = {}
+    per_frame = {}
     for pkg in pkgs:
         sim = make_scene(name, pkg)
         load_state(sim, st)
+        # the substeps per frame this engine's own bounds ask for at this state (the
+        # clip itself runs every engine at the same dt, for the per-substep cost)
+        per_frame[pkg] = math.ceil((1.0 / sim.fps) / sim.stable_dt() - 1e-9)
         sim.substep(dt)  # compile outside the clock
         load_state(sim, st)
         sims[pkg] = sim
@@ -192,6 +200,8 @@ def inprocess(name: str, st: dict, substeps: int, pkgs: list[str], block: int = 
             cpu_ns=cpu[pkg] / n * 1e9,
             wall_ns=wall[pkg] / n * 1e9,
             n_particles=len(sims[pkg].x),
+            substeps_per_frame=per_frame[pkg],
+            frame_cpu_s=cpu[pkg] / n * len(sims[pkg].x) * per_frame[pkg],
             mean_y=float(np.asarray(sims[pkg].x[:, 1], float).mean()),
             mean_Jp=float(np.asarray(sims[pkg].Jp, float).mean()),
         )
@@ -380,10 +390,13 @@ def main() -> None:
                   f"load average {load0} -> {os.getloadavg()}")  # fmt: skip
             return
         head = " | ".join(f"{lab} CPU / wall ns" for lab in labels)
+        subs = " / ".join(labels)
         print(
-            f"| scene | clip from | particles | {head} | speed-up CPU (wall) vs {labels[0]} | mean y |"
+            f"| scene | clip from | particles | {head} | speed-up CPU (wall) vs {labels[0]} | "
+            f"substeps per frame at this state, {subs} | CPU s per frame, {subs} | "
+            f"per frame, vs {labels[0]} | mean y |"
         )
-        print("|---" * (5 + len(labels)) + "|")
+        print("|---" * (8 + len(labels)) + "|")
         for name in args.scenes.split(","):
             for t0 in STARTS[name]:
                 r = inprocess(name, start_state(name, t0, cache), args.substeps, pkgs)
@@ -391,8 +404,11 @@ def main() -> None:
                 a, b = r["solvers"], r[pkgs[0]]
                 sp = f"{b['cpu_ns'] / a['cpu_ns']:.2f}x ({b['wall_ns'] / a['wall_ns']:.2f}x)"
                 ys = " / ".join(f"{r[p]['mean_y']:.7f}" for p in pkgs)
-                print(f"| {name} | {t0:g} s | {a['n_particles']:,} | {cells} | {sp} | {ys} |",
-                      flush=True)  # fmt: skip
+                ns = " / ".join(str(r[p]["substeps_per_frame"]) for p in pkgs)
+                fs = " / ".join(f"{r[p]['frame_cpu_s']:.2f}" for p in pkgs)
+                fr = f"{b['frame_cpu_s'] / a['frame_cpu_s']:.2f}x"
+                print(f"| {name} | {t0:g} s | {a['n_particles']:,} | {cells} | {sp} | {ns} | {fs} | "
+                      f"{fr} | {ys} |", flush=True)  # fmt: skip
         print(f"\nthreads {threads}, {args.substeps} substeps per clip; load average {load0} -> "
               f"{os.getloadavg()}")  # fmt: skip
         return

@@ -175,15 +175,15 @@ def test_snow_clamps_hardens_and_has_stress():
     assert jp == pytest.approx(1.1 * 0.9 / ((1 + m.theta_s) * (1 - m.theta_c)))
     # compaction (J_p < 1) hardens
     assert cm.snow_hardening(0.9, m.hardening) == pytest.approx(math.exp(1.0))
-    # up to Hu et al. 2018's cap of 5 (J_p < 1 - ln 5 / xi = 0.839), and the wave bound
-    # sees the same capped stiffness as the stress
-    assert cm.snow_hardening(0.85, m.hardening) == pytest.approx(math.exp(1.5))
-    assert cm.snow_hardening(0.6, m.hardening) == pytest.approx(cm.HARDEN_MAX) == 5.0
+    # up to the cap of 10 (reached at J_p = 1 - ln 10 / xi = 0.770; docs/mpm.md, issue 18),
+    # and the wave bound sees the same capped stiffness as the stress
+    assert cm.snow_hardening(0.8, m.hardening) == pytest.approx(math.exp(2.0))
+    assert cm.snow_hardening(0.6, m.hardening) == pytest.approx(cm.HARDEN_MAX) == 10.0
     assert cm.snow_hardening(1.5, m.hardening) == pytest.approx(math.exp(-5.0))
     mp = m.row()[None, :]
     F = np.eye(3)[None].repeat(2, 0)
     c2 = K.max_wave_speed2(np.array([1.0, 0.6]), F, np.zeros(2, np.int32), mp)
-    assert c2 == pytest.approx(5.0 * (m.lam + 2 * m.mu) / m.rho)
+    assert c2 == pytest.approx(10.0 * (m.lam + 2 * m.mu) / m.rho)
     # and the elastic part still carries stress (fixed corotated)
     U, s, V = np.eye(3), sig.copy(), np.eye(3)
     tau = np.empty((3, 3))

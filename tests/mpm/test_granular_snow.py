@@ -154,7 +154,8 @@ def test_snow_breaks_into_more_pieces_as_theta_c_grows():
     """Measured trend (benchmarks/snow_fragments.py, docs/mpm.md): a larger critical
     compression theta_c lets the snow compress elastically instead of compacting, so it
     does not harden (exp(xi (1 - J_p)) stays <= 1) and the impact's stretching softens
-    it into more pieces (280 particles: 1, 59, 252 fragments for 2.5e-2, 5e-2, 1e-1)."""
+    it into more pieces (280 particles: 1, 68, 252 fragments for 2.5e-2, 5e-2, 1e-1; 1, 59,
+    252 before the hardening cap constitutive.HARDEN_MAX)."""
     n = [_pieces(tc) for tc in (2.5e-2, 5e-2, 1e-1)]
     print("fragments for theta_c 2.5e-2, 5e-2, 1e-1:", n)
     assert n[0] < n[1] < n[2]
@@ -164,8 +165,8 @@ def test_snow_breaks_into_more_pieces_as_theta_c_grows():
 def test_snow_breaks_into_fewer_pieces_as_theta_s_grows():
     """Stomakhin et al. 2013: the critical stretch and compression set when snow starts to
     break, larger = chunky, smaller = powdery. The stretch half of that holds here (280
-    particles, 5 m/s: 230 fragments, the largest 1%, at theta_s = 2.5e-3; one piece at
-    7.5e-3, 2e-2, 5e-2); theta_c alone goes the other way (the test above)."""
+    particles, 5 m/s: 232 fragments, the largest 1%, at theta_s = 2.5e-3 (230 before the
+    hardening cap); one piece at 7.5e-3, 2e-2, 5e-2); theta_c alone goes the other way (the test above)."""
     n = [
         snowball_impact(TINY, speed=5.0, snow={**SNOW, "theta_s": ts}, duration=0.25)["fragments"]
         for ts in (2.5e-3, 7.5e-3, 2e-2)
@@ -178,8 +179,9 @@ def test_snow_breaks_into_fewer_pieces_as_theta_s_grows():
 @pytest.mark.slow
 def test_paper_snowball_chips_at_draft():
     """Stomakhin's parameters, draft (8 cells across, 2,176 particles), 5 m/s at 45
-    degrees onto the ground: pieces break off (measured: 6 fragments, 4 of >= 8
-    particles, the largest 97%). It does not shatter at this size (docs/mpm.md)."""
+    degrees onto the ground: pieces break off (measured with the hardening cap of 10:
+    64 fragments, 11 of >= 8 particles, the largest 87%; 6, 4, 97% before it). It does
+    not shatter at this size (docs/mpm.md)."""
     r = snowball_impact("draft", speed=5.0)
     big = int((r["sizes"] >= PRESETS["draft"].ppc ** 3).sum())
     print(f"{r['fragments']} fragments, {big} of >= 8 particles, largest {r['sizes'][0]}")
