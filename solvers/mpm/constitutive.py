@@ -50,12 +50,13 @@ N_COLUMNS = 13
 # log J): an inverted or crushed particle then gets a large restoring stress, not a NaN.
 SIG_FLOOR = 1e-6
 # The snow hardening factor h = exp(xi (1 - J_p)) is clamped to [exp(-HARDEN_EXP_MAX),
-# HARDEN_MAX]. The upper bound 5 is Hu et al. 2018's (MLS-MPM, the Taichi mpm99 snow:
-# h = max(0.1, min(5, exp(10 (1 - J_p))))); Stomakhin et al. 2013 leave h unbounded.
-# Without it the most compacted particle of a snowball (J_p ~ 0.6 after the impact, h ~ 54)
-# set the wave bound of every particle: 7.4x the wave speed of fresh snow, ~3.3x the
-# substeps of the capped run (docs/mpm.md, issue 18). The wave bound (max_wave_speed2) sees
-# the clamped stiffness, as the stress does, so the CFL safety is unchanged.
+# HARDEN_MAX], a physics choice: Stomakhin et al. 2013 leave h unbounded, Hu et al. 2018
+# (MLS-MPM, Taichi's mpm99 snow) clamp it to [0.1, 5]. Unbounded, the most compacted
+# particle of a snowball (J_p ~ 0.6 after the impact, h ~ 54) set the wave bound of every
+# particle: 7.4x fresh snow's wave speed, 2.36x the substeps of the capped run (docs/mpm.md,
+# issue 18). 10, not 5: at 5 the brittle theta_s = 2.5e-3 snow no longer powders (55 vs 230
+# fragments, tests/mpm/test_granular_snow.py); 10 keeps every snow test's assertion. The wave
+# bound (kernels.max_wave_speed2) sees the clamped h, as the stress does: CFL safety unchanged.
 HARDEN_EXP_MAX = 10.0
 HARDEN_MAX = 10.0
 HARDEN_LOG_MAX = math.log(HARDEN_MAX)
