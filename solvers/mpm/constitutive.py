@@ -49,10 +49,17 @@ N_COLUMNS = 13
 # Singular values are kept above this in logarithms (Hencky, Drucker-Prager, Neo-Hookean's
 # log J): an inverted or crushed particle then gets a large restoring stress, not a NaN.
 SIG_FLOOR = 1e-6
-# The snow hardening factor exp(xi (1 - J_p)) is clamped to exp(+-HARDEN_EXP_MAX); the
-# per-frame wave bound sees the clamped stiffness, so a crushed snow particle asks for
-# more substeps (and trips the budget check) instead of exploding.
+# The snow hardening factor h = exp(xi (1 - J_p)) is clamped to [exp(-HARDEN_EXP_MAX),
+# HARDEN_MAX], a physics choice: Stomakhin et al. 2013 leave h unbounded, Hu et al. 2018
+# (MLS-MPM, Taichi's mpm99 snow) clamp it to [0.1, 5]. Unbounded, the most compacted
+# particle of a snowball (J_p ~ 0.6 after the impact, h ~ 54) set the wave bound of every
+# particle: 7.4x fresh snow's wave speed, 2.36x the substeps of the capped run (docs/mpm.md,
+# issue 18). 10, not 5: at 5 the brittle theta_s = 2.5e-3 snow no longer powders (55 vs 230
+# fragments, tests/mpm/test_granular_snow.py); 10 keeps every snow test's assertion. The wave
+# bound (kernels.max_wave_speed2) sees the clamped h, as the stress does: CFL safety unchanged.
 HARDEN_EXP_MAX = 10.0
+HARDEN_MAX = 10.0
+HARDEN_LOG_MAX = math.log(HARDEN_MAX)
 
 
 @njit(cache=True, nogil=True)
@@ -554,7 +561,7 @@ def elastic_fast(model, F, mu, lam, tau, X) -> bool:
 
 @njit(cache=True, nogil=True)
 def snow_hardening(state, xi) -> float:
-    """exp(xi (1 - J_p)), clamped (see HARDEN_EXP_MAX)."""
+    """exp(xi (1 - J_p)), clamped to [exp(-HARDEN_EXP_MAX), HARDEN_MAX]."""
     e = xi * (1.0 - state)
-    e = min(max(e, -HARDEN_EXP_MAX), HARDEN_EXP_MAX)
+    e = min(max(e, -HARDEN_EXP_MAX), HARDEN_LOG_MAX)
     return math.exp(e)
