@@ -8,7 +8,8 @@ r0 = 5 cm and aspect ratio a = h0 / r0 collapses on the ground:
   periodic boundary needed: nothing varies along z), symmetry wall at x = 0;
 * axisymmetric: a quarter cylinder between two slip symmetry walls (x = 0, z = 0).
 
-dx = r0 / preset.cells_across. Run-out (r_inf - r0) / r0 and final height h_inf / r0
+dx = min(r0, h0) / preset.cells_across (the presets' rule: cells across the object's smallest
+extent, so a squat column's height is as many cells deep as a tall one's width). Run-out (r_inf - r0) / r0 and final height h_inf / r0
 against Lube et al. 2004 (axisymmetric) and Lube et al. 2005 (planar); see
 solvers/mpm/granular_validation.collapse_law and docs/mpm.md. The same material, ground
 and stopping rule for every case: nothing is tuned per aspect ratio.
@@ -19,6 +20,8 @@ and stopping rule for every case: nothing is tuned per aspect ratio.
     python benchmarks/granular_collapse.py --candidates --aspects 0.5 1 4 --geometries planar
         # the numerical candidates, one change each, at draft
     python benchmarks/granular_collapse.py --slides     # grid / APIC damping: sliding sand slabs
+    python benchmarks/granular_collapse.py --cells 4 8 16 --aspects 0.5 1 --geometries planar
+        # convergence: the standard preset at N cells across min(r0, h0)
 
 ``--json`` writes the rows (and reads existing rows back with ``--append``) so that runs at
 different presets made at different times end up in one table and plot.
@@ -142,6 +145,32 @@ def slides() -> None:
             )
 
 
+def convergence(cells, aspects, geometries) -> None:
+    """The standard preset at N cells across the column's smallest extent min(r0, h0)."""
+    from solvers.mpm import PRESETS
+
+    print(
+        "| geometry | a | cells across min(r0, h0) | cells across h0 | particles | "
+        "run-out (law) | error | height (law) | error | t_end (s) | CPU (s) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for geo in geometries:
+        for a in aspects:
+            for n in cells:
+                c0 = time.process_time()
+                p = PRESETS["standard"].with_(name=f"standard, {n} cells", cells_across=n)
+                r = column_collapse(geo, a, p)
+                cpu = time.process_time() - c0
+                print(
+                    f"| {geo} | {a:g} | {n} | {r['h0'] / r['dx']:.0f} | {r['particles']:,} | "
+                    f"{r['runout']:.3f} ({r['runout_law']:.2f}) | "
+                    f"{r['runout'] / r['runout_law'] - 1:+.0%} | {r['height']:.3f} "
+                    f"({r['height_law']:.2f}) | {r['height'] / r['height_law'] - 1:+.0%} | "
+                    f"{r['t_end']:.2f} | {cpu:.0f} |",
+                    flush=True,
+                )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -163,7 +192,18 @@ def main(argv=None) -> int:
         action="store_true",
         help="sand slabs sliding on the Coulomb ground vs v0^2 / (2 mu g) instead",
     )
+    ap.add_argument(
+        "--cells",
+        nargs="+",
+        type=int,
+        help="convergence instead: the standard preset at these cells across min(r0, h0)",
+    )
     args = ap.parse_args(argv)
+    if args.cells:
+        print(f"start {time.strftime('%H:%M:%S', time.gmtime())} UTC, load {os.getloadavg()}")
+        convergence(args.cells, tuple(args.aspects), tuple(args.geometries))
+        print(f"end {time.strftime('%H:%M:%S', time.gmtime())} UTC, load {os.getloadavg()}")
+        return 0
     if args.slides:
         slides()
         return 0

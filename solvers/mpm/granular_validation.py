@@ -81,8 +81,11 @@ def column_collapse(
 ) -> dict:
     """Collapse one column and measure its deposit.
 
-    dx = r0 / preset.cells_across: the preset's cells across the length the laws scale by
-    (r0), for every a. ground: "coulomb" (SEPARATE with Coulomb friction
+    dx = min(r0, h0) / preset.cells_across: the presets' rule for every scene (the preset's
+    cells across the object's smallest extent, ``MPMSimulator.plan``), here the column's
+    height for a squat column (a < 1) and its radius / half-length r0 otherwise, so that a
+    squat column's height is as many cells deep as a tall column's width. The simulator
+    derives dx itself from the shape's extent (no ``dx=`` override). ground: "coulomb" (SEPARATE with Coulomb friction
     ``ground_friction``, what scenes use), "sticky" or "slip". The run stops when the
     kinetic energy falls below ke_stop * m g h0 (after the column has fallen for at
     least 2 sqrt(h0 / g)) or at t_max (default 0.3 s + 8 sqrt(h0 / g)). Squat columns
@@ -105,23 +108,23 @@ def column_collapse(
     """
     p = get_preset(preset)
     m = GranularMaterial(**(sand or SAND))
-    dx = r0 / p.cells_across
-    s = dx / p.ppc
     h0 = a * r0
+    # the column's smallest extent: the planar slab's depth is a boundary condition (plane
+    # strain), not an extent of the sand
+    extent = min(r0, h0)
+    dx = extent / p.cells_across
+    s = dx / p.ppc
     if geometry == "planar":
         depth = slab_cells * dx
         x = _lattice(np.zeros(3), np.array([r0, h0, depth]), s)
-        shape = Box((0.0, 0.0, 0.0), (r0, h0, depth))
     elif geometry == "axisymmetric":
         x = _lattice(np.zeros(3), np.array([r0, h0, r0]), s)
         x = x[x[:, 0] ** 2 + x[:, 2] ** 2 <= r0 * r0]
-        shape = ParticleShape(x, extent=min(r0, h0))
     else:
         raise ValueError(f"geometry={geometry!r} must be 'planar' or 'axisymmetric'")
     y0 = ground_offset * dx
     x[:, 1] += y0
-    if y0:
-        shape = ParticleShape(x, extent=min(r0, h0))
+    shape = ParticleShape(x, extent=extent)
     cond = {
         "coulomb": BoundaryCondition.SEPARATE,
         "sticky": BoundaryCondition.STICKY,
@@ -144,9 +147,11 @@ def column_collapse(
     n_frames = int(math.ceil(t_max * fps))
     sim = MPMSimulator(
         [MPMObject("sand", m, shape)], preset=p, colliders=c, fps=fps,
-        duration=n_frames / fps, dx=dx, bounds=((0, 0, 0), hi), dtype=dtype,
+        duration=n_frames / fps, bounds=((0, 0, 0), hi), dtype=dtype,
     )  # fmt: skip
     pl = sim.plan()
+    if not math.isclose(pl.dx, dx, rel_tol=1e-12):  # the planner's rule, not a local one
+        raise AssertionError(f"planned dx={pl.dx} != min(r0, h0) / cells_across = {dx}")
     if initial == "geostatic":
         _geostatic(sim, m, h0, y0)
     elif initial != "rest":
@@ -174,7 +179,7 @@ def column_collapse(
     R, H = lengths(sim.x)
     r_max = float(radial(sim.x).max()) + 0.5 * s
     return dict(
-        geometry=geometry, a=a, preset=p.name, ground=ground, dx=dx, particles=pl.n_particles,
+        geometry=geometry, a=a, preset=p.name, ground=ground, dx=dx, h0=h0, particles=pl.n_particles,
         runout=(R - R0) / R0, height=H / R0, runout_max=(r_max - R0) / R0, runout_law=run_law, height_law=h_law,
         t_end=t_end, substeps=substeps, wall=wall, x=sim.x.copy(), r0=R0,
     )  # fmt: skip

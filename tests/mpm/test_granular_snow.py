@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from solvers.mpm import PRESETS
+from solvers.mpm import PRESETS, Box, ElasticMaterial, MPMObject, MPMSimulator
 from solvers.mpm import constitutive as cm
 from solvers.mpm.granular_validation import (
     SNOW,
@@ -65,6 +65,24 @@ def test_runout_grows_with_the_aspect_ratio_like_the_law(geometry, top, low):
     for r in (lo, hi):  # coarse, so a loose band around the law
         assert low < r["runout"] / r["runout_law"] < 1.3
         assert 0.7 < r["height"] / r["height_law"] < 1.2
+
+
+@pytest.mark.parametrize("geometry", ["planar", "axisymmetric"])
+def test_squat_columns_are_resolved_across_their_height(geometry):
+    """The presets' resolution rule (docs/mpm.md "Presets"): cells_across counts grid cells
+    across the object's SMALLEST extent, so a squat column (a = 0.5) gets as many cells
+    across its height as a tall one (a = 2) across its half width. Resolving it by r0
+    instead left the squat column 2-4 cells deep at draft and its run-out 40-50% short."""
+    n = TINY.cells_across
+    for a in (0.5, 2.0):
+        r = column_collapse(geometry, a, TINY, t_max=1.0 / 30.0)
+        assert r["dx"] == pytest.approx(min(a, 1.0) * 0.05 / n)
+        assert r["h0"] / r["dx"] == pytest.approx(max(a, 1.0) * n)
+    # the same rule for any scene's object: a flat slab is resolved across its thickness
+    slab = MPMObject(
+        "slab", ElasticMaterial(E=1e4, nu=0.3, rho=1000), Box((0, 0, 0), (0.2, 0.025, 0.2))
+    )
+    assert MPMSimulator([slab], preset=TINY, duration=0.1).plan().dx == pytest.approx(0.025 / n)
 
 
 def test_sand_slab_slides_its_coulomb_distance():
