@@ -21,7 +21,8 @@ and stopping rule for every case: nothing is tuned per aspect ratio.
         # the numerical candidates, one change each, at draft
     python benchmarks/granular_collapse.py --slides     # grid / APIC damping: sliding sand slabs
     python benchmarks/granular_collapse.py --cells 4 8 16 --aspects 0.5 1 --geometries planar
-        # convergence: the standard preset at N cells across min(r0, h0)
+        # convergence: the standard preset at N cells across min(r0, h0) (--profiles: the
+        # deposits' surfaces)
 
 ``--json`` writes the rows (and reads existing rows back with ``--append``) so that runs at
 different presets made at different times end up in one table and plot.
@@ -145,8 +146,21 @@ def slides() -> None:
             )
 
 
-def convergence(cells, aspects, geometries) -> None:
-    """The standard preset at N cells across the column's smallest extent min(r0, h0)."""
+def profile(r: dict, width: float = 0.1, reach: float = 3.2) -> np.ndarray:
+    """The deposit's surface: the highest particle (+ half a spacing) per radial bin of
+    ``width`` r0 out to ``reach`` r0, in r0 (0 where the bin is empty)."""
+    x, r0, s = r["x"], r["h0"] / r["a"], 0.5 * r["dx"]
+    rad = x[:, 0] if r["geometry"] == "planar" else np.hypot(x[:, 0], x[:, 2])
+    b = np.floor(rad / (width * r0)).astype(int)
+    top = np.zeros(int(round(reach / width)))
+    ok = b < len(top)
+    np.maximum.at(top, b[ok], (x[ok, 1] + 0.5 * s) / r0)
+    return top
+
+
+def convergence(cells, aspects, geometries, profiles: bool = False) -> None:
+    """The standard preset at N cells across the column's smallest extent min(r0, h0);
+    with ``profiles``, each deposit's surface per 0.1 r0 (where it ends and how thick)."""
     from solvers.mpm import PRESETS
 
     print(
@@ -154,6 +168,7 @@ def convergence(cells, aspects, geometries) -> None:
         "run-out (law) | error | height (law) | error | t_end (s) | CPU (s) |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
+    surf = []
     for geo in geometries:
         for a in aspects:
             for n in cells:
@@ -169,6 +184,16 @@ def convergence(cells, aspects, geometries) -> None:
                     f"{r['t_end']:.2f} | {cpu:.0f} |",
                     flush=True,
                 )
+                if profiles:
+                    surf.append((geo, a, n, r["dx"] * a / r["h0"], profile(r)))
+    for geo, a, n, dx, top in surf:
+        last = np.nonzero(top)[0][-1]
+        print(
+            f"surface (h / r0 per 0.1 r0 from the axis), {geo} a = {a:g}, {n} cells "
+            f"(dx = {dx:.3f} r0; last bin {last / 10:.1f}-{last / 10 + 0.1:.1f} r0, "
+            f"{top[last]:.2f} r0 = {top[last] / dx:.1f} dx thick): "
+            + " ".join(f"{v:.2f}" for v in top[: last + 1])
+        )
 
 
 def main(argv=None) -> int:
@@ -198,10 +223,13 @@ def main(argv=None) -> int:
         type=int,
         help="convergence instead: the standard preset at these cells across min(r0, h0)",
     )
+    ap.add_argument(
+        "--profiles", action="store_true", help="with --cells: print each deposit's surface"
+    )
     args = ap.parse_args(argv)
     if args.cells:
         print(f"start {time.strftime('%H:%M:%S', time.gmtime())} UTC, load {os.getloadavg()}")
-        convergence(args.cells, tuple(args.aspects), tuple(args.geometries))
+        convergence(args.cells, tuple(args.aspects), tuple(args.geometries), args.profiles)
         print(f"end {time.strftime('%H:%M:%S', time.gmtime())} UTC, load {os.getloadavg()}")
         return 0
     if args.slides:
