@@ -9,20 +9,30 @@ first calls it. So :func:`start` runs a warm-up process (one, on the second core
 works through *jobs*, each a small run through the same calls and dtypes as a later
 stage, in the order the build needs them:
 
-- ``place``: a tiny placement (the differentiable rasterizer, forward and backward, and
-  torch), for a prompt's ``place`` (its kernels are needed after Stage I);
+- ``forward``: a tiny render through ``cp4d_graph.splats.render`` (projection, binning,
+  the depth sort, the compositing loop), for a prompt's Stage I: ``composite_image``
+  renders its objects with it, ``lift_background`` G_b, and ``place`` and ``render``
+  composite with the same kernels. ``composite_image`` waits for it without taking other
+  jobs meanwhile (each of them compiles, or is, what it waits for: a second copy of the
+  rasterizer, or the solvers, needed last);
 - ``simulate``: the scene's own ``lift`` and ``simulate`` (its objects, materials,
   colliders and preset, 2 frames): the solver kernels of exactly the solvers the scene
   uses, with its argument types (known after ``plan``; a scene file's ``simulate`` comes
   first, so it has no such job);
-- ``render``: a tiny render (the rasterizer, deformed Gaussians), for ``render``.
+- ``render``: a tiny render of deformed Gaussians with a shadow map, for ``render``;
+- ``place``: a tiny placement (the differentiable rasterizer's backward, and torch), for a
+  prompt's ``place``. Queued last: while the warm-up compiles the solvers the build reaches
+  ``place``, claims this job and compiles the backward itself, its forward already cached
+  (measured on the 2-core machine, ``benchmarks/cold_start.py stages``: the critical path
+  is shortest when the build compiles place's backward and the warm-up the rasterizer's
+  forward, then the solvers, then render's rest; docs/engine.md, cold start).
 
 A job runs once: the side that claims it (an ``O_EXCL`` file in the warm-up's folder)
 runs it, the other skips it. A stage that needs a job's kernels calls :func:`wait` first:
 if the warm-up is still on that job, the waiting side takes the unclaimed jobs itself, the
-one needed last first (both cores stay busy), and then waits for the job to be done, so no
-kernel is compiled twice; a job nobody has claimed yet is claimed by the stage (it
-compiles as it goes).
+one needed last first (both cores stay busy; not while it waits for ``forward``, see
+above), and then waits for the job to be done, so no kernel is compiled twice; a job
+nobody has claimed yet is claimed by the stage (it compiles as it goes).
 Nothing of a job reaches the store: it only fills the Numba cache, so results are those of
 a build without the warm-up (``CP4D_WARMUP=0``). Local builds only: a cluster's workers
 have their own caches.
@@ -44,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-JOBS = ("place", "simulate", "render")  # in the order a prompt's build needs them
+JOBS = ("forward", "simulate", "render", "place")  # the order of a prompt's queue (above)
 N_FRAMES = 2  # frames of the simulate job: every per-substep and per-frame kernel runs
 
 
@@ -60,6 +70,14 @@ def render_cache_is_cold() -> bool:
     from solvers.splats import raster_numba
 
     return not _index_exists(raster_numba.finish_image)
+
+
+def shadow_cache_is_cold() -> bool:
+    """Whether the Numba cache holds no compiled shadow map yet (render's, not Stage I's:
+    the ``render`` job's own kernel, so that it is sent when ``forward`` ran first)."""
+    from solvers.splats import shading
+
+    return not _index_exists(shading._splat_coverage)
 
 
 def place_cache_is_cold() -> bool:
@@ -94,8 +112,10 @@ def _cold(job: str, tasks: Sequence[Any]) -> bool:
     """Whether ``job``'s kernels are missing from the Numba cache (else it is not sent)."""
     if job == "place":
         return place_cache_is_cold()
-    if job == "render":
+    if job == "forward":
         return render_cache_is_cold()
+    if job == "render":
+        return render_cache_is_cold() or shadow_cache_is_cold()
     return solvers_cache_is_cold(simulate_args(tasks)[2])
 
 
@@ -103,17 +123,20 @@ def jobs_for(stages: set[str], tasks: Iterable[Any] = ()) -> list[str]:
     """The warm-up jobs of a phase that will run ``stages`` (``tasks``: its TaskSpecs, which
     carry the ``simulate`` parameters once the plan is known), in the order needed.
 
-    ``place`` and ``simulate`` jobs are for what follows Stage I: a stage runs before them
-    in this process (a scene file's ``simulate`` is its first compile, so compiling it in a
-    second process gains nothing); ``render`` whenever render runs."""
+    ``forward``, ``simulate`` and ``place`` jobs are for a prompt's build (Stage I, then
+    ``place``: stages run before them in this process; a scene file's ``simulate`` is its
+    first compile, so compiling it in a second process gains nothing); ``render`` whenever
+    render runs."""
     sims = [t for t in tasks if t.node.name == "simulate"]
     jobs = []
     if "place" in stages:
-        jobs.append("place")
+        jobs.append("forward")
     if sims and "lift" in sims[0].inputs and "place" in stages:
         jobs.append("simulate")
     if "render" in stages:
         jobs.append("render")
+    if "place" in stages:
+        jobs.append("place")
     return jobs
 
 
@@ -154,14 +177,24 @@ class Warmup:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def wait(self, job: str, timeout: float = 900.0) -> None:
+    def wait(self, job: str, timeout: float = 900.0, steal: bool = True) -> None:
         if job not in self.sent:
             return
         t0 = time.monotonic()
         while not _done(self.folder, job):
             if _claim(self.folder, job):
-                _finish(self.folder, job, "claimed by the stage")  # it compiles as it runs
+                # it compiles as it runs
+                _finish(
+                    self.folder,
+                    job,
+                    json.dumps({"result": "claimed by the stage", "pid": os.getpid()}),
+                )
                 return
+            if not steal:
+                if not self.alive() or time.monotonic() - t0 > timeout:
+                    return
+                time.sleep(0.05)
+                continue
             # Keep this core busy with a later stage's compile: the one needed last, so that
             # the warm-up goes on with the one needed next (a prompt: while place waits, this
             # process takes render's few kernels left after Stage I, then the solvers').
@@ -188,8 +221,8 @@ def start(stages: set[str], tasks: Iterable[Any] = (), more: bool = False) -> Wa
         return None
     tasks = list(tasks)
     jobs = jobs_for(stages, tasks)
-    if more:  # the next phase sends render, after its solver job (the order of need)
-        jobs = [j for j in jobs if j != "render"]
+    if more:  # the plan phase: Stage I's forward; the next phase sends the rest after it
+        jobs = [j for j in jobs if j == "forward"]
     if _WARMUP is not None and _WARMUP.accepting():
         _WARMUP.send([j for j in jobs if j not in _WARMUP.sent and _cold(j, tasks)], tasks, more)
         return _WARMUP
@@ -220,11 +253,12 @@ def start(stages: set[str], tasks: Iterable[Any] = (), more: bool = False) -> Wa
 
 
 def wait(job: str) -> None:
-    """Called by a stage before it runs (``place``, ``simulate``, ``render``): returns once
-    the kernels of ``job`` are in the Numba cache or this stage has claimed the job (see
-    the module docstring); at once when there is no warm-up."""
+    """Called by a stage before it runs (``composite_image``: ``forward``; ``place``,
+    ``simulate``, ``render``): returns once the kernels of ``job`` are in the Numba cache
+    or this stage has claimed the job (see the module docstring); at once when there is
+    no warm-up. While it waits for ``forward`` this process takes no other job."""
     if _WARMUP is not None and not _IN_JOB:
-        _WARMUP.wait(job)
+        _WARMUP.wait(job, steal=job != "forward")
 
 
 _IN_JOB = False  # a job this process took over is running (its simulate calls wait() too)
@@ -250,12 +284,14 @@ def _finish(folder: Path, job: str, note: str) -> None:
 def run_job(folder: Path, job: str) -> None:
     """Run one claimed job and mark it done (a failure too: it only costs a later compile)."""
     global _IN_JOB
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     note = "ok"
     _IN_JOB = True
     try:
         if job == "place":
             compile_place()
+        elif job == "forward":
+            compile_forward()
         elif job == "simulate":
             with open(folder / "simulate.pkl", "rb") as f:
                 compile_simulate(*pickle.load(f))
@@ -265,7 +301,22 @@ def run_job(folder: Path, job: str) -> None:
         note = f"{type(exc).__name__}: {exc}"
     finally:
         _IN_JOB = False
-    _finish(folder, job, json.dumps({"wall_s": time.perf_counter() - t0, "result": note}))
+    t1 = time.perf_counter()
+    # the note is for reading (benchmarks/cold_start.py): who ran the job, its wall and CPU
+    _finish(
+        folder,
+        job,
+        json.dumps(
+            {
+                "wall_s": t1 - t0,
+                "cpu_s": time.process_time() - c0,
+                "t0": t0,
+                "t1": t1,
+                "pid": os.getpid(),
+                "result": note,
+            }
+        ),
+    )
 
 
 def serve(folder: str) -> None:
@@ -335,22 +386,50 @@ def compile_place() -> None:
     render_composite(G_b, G_f, res.S, res.P, cam, None)
 
 
-def compile_render() -> None:
-    """One tiny render through the same calls and dtypes as nodes/render.py (float64
-    Gaussians from ``splat_dataset``, a tuple background), so the same signatures compile."""
-    from cp4d_graph.splats import Camera, deform_splats, look_at, render
-    from nodes.background import concat, splat_dataset
+def _tiny_splats(n: int = 16):
+    from nodes.background import splat_dataset
 
-    n = 16
     rng = np.random.default_rng(0)
-    ds = splat_dataset(
+    return splat_dataset(
         rng.uniform(-0.1, 0.1, (n, 3)),
         np.full((n, 3), 0.02),
         np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
         np.full(n, 0.9),
         np.full((n, 3), 0.5),
     )
+
+
+def _tiny_camera():
+    from cp4d_graph.splats import Camera, look_at
+
+    return Camera.from_fov(45.0, 32, 32, look_at(np.array([0.0, 0.0, 1.0]), np.zeros(3)))
+
+
+def compile_forward() -> None:
+    """One tiny render of float64 Gaussians (``splat_dataset``'s, as Stage I's
+    ``composite_image`` and ``lift_background`` render them): the forward rasterizer."""
+    from cp4d_graph.splats import render
+
+    render(_tiny_splats(), _tiny_camera(), allow_empty=True, validate=False)
+
+
+def compile_render() -> None:
+    """One tiny render through the same calls and dtypes as nodes/render.py (float64
+    Gaussians from ``splat_dataset``, deformed, a tuple background, a shadow map), so the
+    same signatures compile."""
+    from cp4d_graph.splats import deform_splats, render
+    from nodes.background import concat
+    from solvers.splats.shading import shadow_coverage
+
+    ds = _tiny_splats()
+    n = ds.sizes["gaussian"]
     F = np.tile(np.eye(3), (n, 1, 1))
     ds = concat([ds, deform_splats(ds, F, ds["position"].values)])
-    cam = Camera.from_fov(45.0, 32, 32, look_at(np.array([0.0, 0.0, 1.0]), np.zeros(3)))
-    render(ds, cam, background=(1.0, 1.0, 1.0), allow_empty=True, validate=False)
+    render(ds, _tiny_camera(), background=(1.0, 1.0, 1.0), allow_empty=True, validate=False)
+    occ = np.arange(n)  # nodes/render.py passes fancy-indexed columns: C-contiguous copies
+    shadow_coverage(
+        *(ds[k].values[occ] for k in ("position", "scale", "rotation", "opacity")),
+        ds["position"].values[occ] - [0.0, 0.05, 0.0],
+        np.array([0.3, -1.0, 0.2]),
+        192,
+    )
