@@ -9,30 +9,22 @@ first calls it. So :func:`start` runs a warm-up process (one, on the second core
 works through *jobs*, each a small run through the same calls and dtypes as a later
 stage, in the order the build needs them:
 
-- ``forward``: a tiny render through ``cp4d_graph.splats.render`` (projection, binning,
-  the depth sort, the compositing loop), for a prompt's Stage I: ``composite_image``
-  renders its objects with it, ``lift_background`` G_b, and ``place`` and ``render``
-  composite with the same kernels. ``composite_image`` waits for it without taking other
-  jobs meanwhile (each of them compiles, or is, what it waits for: a second copy of the
-  rasterizer, or the solvers, needed last);
+- ``place``: the differentiable rasterizer's backward kernels, called directly with the
+  argument types placement passes them, and torch, for a prompt's ``place``. It runs no
+  forward kernel: Stage I's ``composite_image`` compiles the forward rasterizer in the
+  build meanwhile, and a second copy of it here cost the 2-core machine ~14 s of CPU;
 - ``simulate``: the scene's own ``lift`` and ``simulate`` (its objects, materials,
   colliders and preset, 2 frames): the solver kernels of exactly the solvers the scene
   uses, with its argument types (known after ``plan``; a scene file's ``simulate`` comes
   first, so it has no such job);
-- ``render``: a tiny render of deformed Gaussians with a shadow map, for ``render``;
-- ``place``: a tiny placement (the differentiable rasterizer's backward, and torch), for a
-  prompt's ``place``. Queued last: while the warm-up compiles the solvers the build reaches
-  ``place``, claims this job and compiles the backward itself, its forward already cached
-  (measured on the 2-core machine, ``benchmarks/cold_start.py stages``: the critical path
-  is shortest when the build compiles place's backward and the warm-up the rasterizer's
-  forward, then the solvers, then render's rest; docs/engine.md, cold start).
+- ``render``: a tiny render of deformed Gaussians with a shadow map, for ``render``.
 
 A job runs once: the side that claims it (an ``O_EXCL`` file in the warm-up's folder)
 runs it, the other skips it. A stage that needs a job's kernels calls :func:`wait` first:
 if the warm-up is still on that job, the waiting side takes the unclaimed jobs itself, the
-one needed last first (both cores stay busy; not while it waits for ``forward``, see
-above), and then waits for the job to be done, so no kernel is compiled twice; a job
-nobody has claimed yet is claimed by the stage (it compiles as it goes).
+one needed last first (both cores stay busy), and then waits for the job to be done, so no
+kernel is compiled twice; a job nobody has claimed yet is claimed by the stage (it
+compiles as it goes).
 Nothing of a job reaches the store: it only fills the Numba cache, so results are those of
 a build without the warm-up (``CP4D_WARMUP=0``). Local builds only: a cluster's workers
 have their own caches.
@@ -54,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-JOBS = ("forward", "simulate", "render", "place")  # the order of a prompt's queue (above)
+JOBS = ("place", "simulate", "render")  # in the order a prompt's build needs them
 N_FRAMES = 2  # frames of the simulate job: every per-substep and per-frame kernel runs
 
 
@@ -74,7 +66,7 @@ def render_cache_is_cold() -> bool:
 
 def shadow_cache_is_cold() -> bool:
     """Whether the Numba cache holds no compiled shadow map yet (render's, not Stage I's:
-    the ``render`` job's own kernel, so that it is sent when ``forward`` ran first)."""
+    the ``render`` job's own kernel: Stage I may have compiled the rasterizer already)."""
     from solvers.splats import shading
 
     return not _index_exists(shading._splat_coverage)
@@ -112,8 +104,6 @@ def _cold(job: str, tasks: Sequence[Any]) -> bool:
     """Whether ``job``'s kernels are missing from the Numba cache (else it is not sent)."""
     if job == "place":
         return place_cache_is_cold()
-    if job == "forward":
-        return render_cache_is_cold()
     if job == "render":
         return render_cache_is_cold() or shadow_cache_is_cold()
     return solvers_cache_is_cold(simulate_args(tasks)[2])
@@ -123,20 +113,17 @@ def jobs_for(stages: set[str], tasks: Iterable[Any] = ()) -> list[str]:
     """The warm-up jobs of a phase that will run ``stages`` (``tasks``: its TaskSpecs, which
     carry the ``simulate`` parameters once the plan is known), in the order needed.
 
-    ``forward``, ``simulate`` and ``place`` jobs are for a prompt's build (Stage I, then
-    ``place``: stages run before them in this process; a scene file's ``simulate`` is its
-    first compile, so compiling it in a second process gains nothing); ``render`` whenever
-    render runs."""
+    ``place`` and ``simulate`` jobs are for what follows Stage I: a stage runs before them
+    in this process (a scene file's ``simulate`` is its first compile, so compiling it in a
+    second process gains nothing); ``render`` whenever render runs."""
     sims = [t for t in tasks if t.node.name == "simulate"]
     jobs = []
     if "place" in stages:
-        jobs.append("forward")
+        jobs.append("place")
     if sims and "lift" in sims[0].inputs and "place" in stages:
         jobs.append("simulate")
     if "render" in stages:
         jobs.append("render")
-    if "place" in stages:
-        jobs.append("place")
     return jobs
 
 
@@ -177,7 +164,7 @@ class Warmup:
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
 
-    def wait(self, job: str, timeout: float = 900.0, steal: bool = True) -> None:
+    def wait(self, job: str, timeout: float = 900.0) -> None:
         if job not in self.sent:
             return
         t0 = time.monotonic()
@@ -190,11 +177,6 @@ class Warmup:
                     json.dumps({"result": "claimed by the stage", "pid": os.getpid()}),
                 )
                 return
-            if not steal:
-                if not self.alive() or time.monotonic() - t0 > timeout:
-                    return
-                time.sleep(0.05)
-                continue
             # Keep this core busy with a later stage's compile: the one needed last, so that
             # the warm-up goes on with the one needed next (a prompt: while place waits, this
             # process takes render's few kernels left after Stage I, then the solvers').
@@ -221,8 +203,8 @@ def start(stages: set[str], tasks: Iterable[Any] = (), more: bool = False) -> Wa
         return None
     tasks = list(tasks)
     jobs = jobs_for(stages, tasks)
-    if more:  # the plan phase: Stage I's forward; the next phase sends the rest after it
-        jobs = [j for j in jobs if j == "forward"]
+    if more:  # the next phase sends render, after its solver job (the order of need)
+        jobs = [j for j in jobs if j != "render"]
     if _WARMUP is not None and _WARMUP.accepting():
         _WARMUP.send([j for j in jobs if j not in _WARMUP.sent and _cold(j, tasks)], tasks, more)
         return _WARMUP
@@ -253,12 +235,11 @@ def start(stages: set[str], tasks: Iterable[Any] = (), more: bool = False) -> Wa
 
 
 def wait(job: str) -> None:
-    """Called by a stage before it runs (``composite_image``: ``forward``; ``place``,
-    ``simulate``, ``render``): returns once the kernels of ``job`` are in the Numba cache
-    or this stage has claimed the job (see the module docstring); at once when there is
-    no warm-up. While it waits for ``forward`` this process takes no other job."""
+    """Called by a stage before it runs (``place``, ``simulate``, ``render``): returns once
+    the kernels of ``job`` are in the Numba cache or this stage has claimed the job (see
+    the module docstring); at once when there is no warm-up."""
     if _WARMUP is not None and not _IN_JOB:
-        _WARMUP.wait(job, steal=job != "forward")
+        _WARMUP.wait(job)
 
 
 _IN_JOB = False  # a job this process took over is running (its simulate calls wait() too)
@@ -289,9 +270,7 @@ def run_job(folder: Path, job: str) -> None:
     _IN_JOB = True
     try:
         if job == "place":
-            compile_place()
-        elif job == "forward":
-            compile_forward()
+            compile_backward()
         elif job == "simulate":
             with open(folder / "simulate.pkl", "rb") as f:
                 compile_simulate(*pickle.load(f))
@@ -352,38 +331,33 @@ def compile_simulate(scene_dir: str, lift_params: dict, sim_params: dict) -> Non
         simulate.fn(ctx, lifted, None, None, **params)
 
 
-def compile_place() -> None:
-    """A tiny placement through ``solvers.compose`` with the dtypes ``nodes.place`` passes
-    (float64 splats, float32 images as stored): the Numba differentiable rasterizer's
-    forward and backward and torch's autograd around it."""
-    from solvers.compose import Settings, init_placement, optimise_placement, render_composite
+def compile_backward() -> None:
+    """The differentiable rasterizer's backward kernels with the argument types that
+    ``raster_torch.NumbaRasterize.backward`` passes them (C-contiguous float64 and int64
+    arrays, Python ints), called on an empty frame, and torch imported: what ``place``
+    compiles beyond the forward rasterizer, which it shares with Stage I's images (compiled
+    there, in the build; tests/spine/test_warmup.py checks that a placement after this job
+    compiles no backward signature)."""
+    import torch  # noqa: F401 - place's autograd: its import is part of the wait
+    from numba import get_num_threads
 
-    rng = np.random.default_rng(0)
-    W = H = 24
+    from solvers.splats import raster_diff as rd
+    from solvers.splats.raster_numba import TILE
 
-    def splats(n, centre, size):
-        return {
-            "position": centre + rng.uniform(-size, size, (n, 3)),
-            "scale": np.full((n, 3), size / 3),
-            "rotation": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-            "opacity": np.full(n, 0.9),
-            "color": rng.uniform(0.2, 0.8, (n, 3)),
-        }
-
-    G_b = splats(64, np.array([0.0, -0.5, 4.0]), 1.5)
-    G_f = [splats(32, np.zeros(3), 0.5)]
-    cam = {"fx": 30.0, "fy": 30.0, "cx": W / 2, "cy": H / 2, "width": W, "height": H,
-           "world_to_camera": np.eye(4)}  # fmt: skip
-    M_f = np.zeros((1, H, W), bool)
-    M_f[0, 8:16, 8:16] = True
-    D_bf = np.full((H, W), 4.0, np.float32)
-    S_true, P_true = np.array([0.3]), np.array([[0.0, 0.0, 3.0]])
-    I_bf = render_composite(G_b, G_f, S_true, P_true, cam, None)[0].astype(np.float32)
-    cfg = Settings(iters=4, patience=1)
-    S0, P0 = init_placement(G_f, M_f, D_bf, cam, None, bounds="mask", supports=[None])
-    res = optimise_placement(G_b, G_f, I_bf, M_f, cam, S0, P0, mode="sequential", D_bf=D_bf,
-                             camera_to_physics=None, supports=[None], settings=cfg)  # fmt: skip
-    render_composite(G_b, G_f, res.S, res.P, cam, None)
+    W = H = 2 * TILE
+    n, n_tiles = 2, 4
+    i8, z = np.int64, np.zeros
+    pk, ib = z((0, rd.PK)), z((0, 4), i8)  # pack's (rows, PK) float64 and (rows, 4) int64
+    offsets, ids, n_used = z(n_tiles + 1, i8), z(0, i8), z(n_tiles, i8)  # bin_gaussians'
+    Tn, last = np.ones((H, W)), z((H, W), i8)  # forward_state's
+    gp = rd.raster_backward(pk, ib, offsets, ids, Tn, last, n_used, z((H, W, 3)), z((H, W)),
+                            z((H, W)), W, H, TILE, get_num_threads())  # fmt: skip
+    g2 = rd.reduce_pairs(gp, ids, z(0, i8), offsets, n_used, n)
+    means = np.array([[0.0, 0.0, 2.0], [0.1, 0.0, 2.0]])
+    scales = np.full((n, 3), 0.1)
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    intr = np.array([20.0, 20.0, W / 2, H / 2])
+    rd.project_backward(means, scales, quats, np.eye(4), intr, W, H, z(n, i8), g2)
 
 
 def _tiny_splats(n: int = 16):
@@ -403,14 +377,6 @@ def _tiny_camera():
     from cp4d_graph.splats import Camera, look_at
 
     return Camera.from_fov(45.0, 32, 32, look_at(np.array([0.0, 0.0, 1.0]), np.zeros(3)))
-
-
-def compile_forward() -> None:
-    """One tiny render of float64 Gaussians (``splat_dataset``'s, as Stage I's
-    ``composite_image`` and ``lift_background`` render them): the forward rasterizer."""
-    from cp4d_graph.splats import render
-
-    render(_tiny_splats(), _tiny_camera(), allow_empty=True, validate=False)
 
 
 def compile_render() -> None:

@@ -65,9 +65,6 @@ def background_image(ctx, *, T_b, background, reference, seed, settings) -> Arti
 
 
 def _edit(background_image: xr.Dataset, T_f, objects, background, seed, settings):
-    from nodes.warmup import wait
-
-    wait("forward")  # cold start: the warm-up process may be compiling the rasterizer
     meta = artifact_meta(background_image)
     cam, target = camera_from_meta(meta["camera"])
     s = backend_settings(settings, "edit")

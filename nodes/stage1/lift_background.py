@@ -29,12 +29,8 @@ BACKING, BACKING_SCALE = 0.12, 2.0
 
 def render_rgb(ds, camera: Camera, background=(0.0, 0.0, 0.0)):
     """The one render call of this module's loops (swap the rasterizer here)."""
-    # not .render: that would bind the package's `render` to the submodule for every
-    # later `from cp4d_graph.splats import render`
-    from cp4d_graph.splats import render
-    from nodes.warmup import wait
-
-    wait("forward")  # cold start: the warm-up process may be compiling the rasterizer
+    from cp4d_graph.splats import render  # not .render: that would bind the package's
+    # `render` to the submodule for every later `from cp4d_graph.splats import render`
 
     return render(ds, camera, background, validate=False, allow_empty=True)
 

@@ -25,14 +25,11 @@ def _phase2(solver: str = "mpm"):
     return [lift, _task("place"), sim, _task("render")]
 
 
-def test_a_prompt_build_warms_the_forward_rasterizer_then_its_solvers_then_render_then_place():
+def test_a_prompt_build_warms_place_then_its_solvers_then_render():
     stages = {"plan", "place", "lift", "simulate", "render"}
-    # the plan phase (start() sends only "forward" from it: the rest follows the solvers)
-    assert warmup.jobs_for(stages, [_task("plan")]) == ["forward", "render", "place"]
+    assert warmup.jobs_for(stages, [_task("plan")]) == ["place", "render"]  # the plan phase
     tasks = _phase2()
-    assert warmup.jobs_for({t.node.name for t in tasks}, tasks) == [
-        "forward", "simulate", "render", "place",
-    ]  # fmt: skip
+    assert warmup.jobs_for({t.node.name for t in tasks}, tasks) == ["place", "simulate", "render"]
     assert warmup.simulate_args(tasks) == (".", {"objects": ["ball"]}, tasks[2].params)
 
 
@@ -41,43 +38,6 @@ def test_a_scene_file_build_warms_only_render_and_none_without_render():
     tasks = [_task("lift"), _task("simulate", {"lift": _task("lift")}), _task("render")]
     assert warmup.jobs_for({t.node.name for t in tasks}, tasks) == ["render"]
     assert warmup.jobs_for({"lift", "simulate"}, tasks[:2]) == []  # --until simulate
-
-
-def test_the_plan_phase_sends_only_the_forward_job_and_the_next_phase_the_rest(monkeypatch):
-    sent = []
-
-    class Proc:
-        stdin = SimpleNamespace(closed=False, write=sent.append, flush=lambda: None,
-                                close=lambda: None)  # fmt: skip
-
-        def poll(self):
-            return None
-
-    monkeypatch.setattr(warmup, "_WARMUP", None)
-    monkeypatch.setattr(warmup, "_cold", lambda job, tasks: True)
-    monkeypatch.setattr(warmup.subprocess, "Popen", lambda *a, **k: Proc())
-    stages = {"plan", "place", "lift", "simulate", "render"}
-    w = warmup.start(stages, [_task("plan")], more=True)
-    assert sent == ["forward\n"]
-    tasks = _phase2()
-    assert warmup.start({t.node.name for t in tasks}, tasks, more=False) is w
-    assert sent == ["forward\n", "simulate\n", "render\n", "place\n"]
-    assert w.sent == ["forward", "simulate", "render", "place"]
-
-
-def test_waiting_for_forward_takes_no_other_job(tmp_path):
-    """composite_image waits for the rasterizer's forward without compiling place (a second
-    copy of the forward) or the solvers (needed last) meanwhile."""
-    w = warmup.Warmup(tmp_path, SimpleNamespace(poll=lambda: None, stdin=None))
-    w.sent = ["forward", "simulate", "render", "place"]
-    assert warmup._claim(tmp_path, "forward")  # the warm-up process runs it
-    warmup._finish(tmp_path, "forward", "ok")
-    w.wait("forward", steal=False)
-    assert not any((tmp_path / f"{j}.claim").exists() for j in ("simulate", "render", "place"))
-    # unfinished and never finishing: returns at the timeout, still having taken nothing
-    (tmp_path / "forward.done").unlink()
-    w.wait("forward", timeout=0.2, steal=False)
-    assert not any((tmp_path / f"{j}.claim").exists() for j in ("simulate", "render", "place"))
 
 
 def test_a_stage_claims_a_job_nobody_runs_and_never_waits_on_a_dead_warmup(tmp_path):
