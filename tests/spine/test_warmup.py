@@ -105,3 +105,56 @@ def test_a_waiting_stage_takes_the_job_needed_last_while_the_warmup_runs_its_job
     w.wait("place")
     assert ran == ["render"]
     assert not (tmp_path / "simulate.claim").exists()
+
+
+_PLACEMENT_AFTER_THE_PLACE_JOB = r"""
+import numpy as np
+from nodes import warmup
+from solvers.compose import Settings, init_placement, optimise_placement, render_composite
+from solvers.splats import raster_diff as rd
+
+kernels = [rd.raster_backward, rd.reduce_pairs, rd.project_backward]
+warmup.compile_backward()
+assert all(len(k.signatures) == 1 for k in kernels), [k.signatures for k in kernels]
+before = [list(k.signatures) for k in kernels]
+# a tiny placement through solvers.compose with the dtypes nodes.place passes (float64
+# splats, float32 images as stored)
+rng = np.random.default_rng(0)
+W = H = 24
+def splats(n, centre, size):
+    return {"position": centre + rng.uniform(-size, size, (n, 3)),
+            "scale": np.full((n, 3), size / 3), "rotation": np.tile([1.0, 0, 0, 0], (n, 1)),
+            "opacity": np.full(n, 0.9), "color": rng.uniform(0.2, 0.8, (n, 3))}
+G_b = splats(64, np.array([0.0, -0.5, 4.0]), 1.5)
+G_f = [splats(32, np.zeros(3), 0.5)]
+cam = {"fx": 30.0, "fy": 30.0, "cx": W / 2, "cy": H / 2, "width": W, "height": H,
+       "world_to_camera": np.eye(4)}
+M_f = np.zeros((1, H, W), bool)
+M_f[0, 8:16, 8:16] = True
+D_bf = np.full((H, W), 4.0, np.float32)
+I_bf = render_composite(G_b, G_f, np.array([0.3]), np.array([[0.0, 0.0, 3.0]]), cam)[0]
+S0, P0 = init_placement(G_f, M_f, D_bf, cam, None, bounds="mask", supports=[None])
+optimise_placement(G_b, G_f, I_bf.astype(np.float32), M_f, cam, S0, P0, mode="sequential",
+                   D_bf=D_bf, camera_to_physics=None, supports=[None],
+                   settings=Settings(iters=4, patience=1))
+after = [list(k.signatures) for k in kernels]
+assert after == before, (before, after)  # the placement compiled no other backward signature
+print("ok")
+"""
+
+
+@pytest.mark.slow
+def test_the_place_job_compiles_the_backward_signatures_that_placement_uses(tmp_path):
+    """The place job calls the backward kernels directly (no forward): were one of its
+    argument types off, place would compile a second signature in the build."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(root)}
+    out = subprocess.run(
+        [sys.executable, "-c", _PLACEMENT_AFTER_THE_PLACE_JOB],
+        env=env, cwd=root, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert out.returncode == 0 and out.stdout.strip().endswith("ok"), out.stderr[-3000:]
