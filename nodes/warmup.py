@@ -10,7 +10,8 @@ works through *jobs*, each a small run through the same calls and dtypes as a la
 stage, in the order the build needs them:
 
 - ``place``: the differentiable rasterizer's backward kernels, called directly with the
-  argument types placement passes them, and torch, for a prompt's ``place``. It runs no
+  argument types placement passes them, for a prompt's ``place`` (no torch: importing it
+  here would not spare the build its own import). It runs no
   forward kernel: Stage I's ``composite_image`` compiles the forward rasterizer in the
   build meanwhile, and a second copy of it here cost the 2-core machine ~14 s of CPU;
 - ``simulate``: the scene's own ``lift`` and ``simulate`` (its objects, materials,
@@ -334,11 +335,10 @@ def compile_simulate(scene_dir: str, lift_params: dict, sim_params: dict) -> Non
 def compile_backward() -> None:
     """The differentiable rasterizer's backward kernels with the argument types that
     ``raster_torch.NumbaRasterize.backward`` passes them (C-contiguous float64 and int64
-    arrays, Python ints), called on an empty frame, and torch imported: what ``place``
+    arrays, Python ints), called on an empty frame: what ``place``
     compiles beyond the forward rasterizer, which it shares with Stage I's images (compiled
     there, in the build; tests/spine/test_warmup.py checks that a placement after this job
     compiles no backward signature)."""
-    import torch  # noqa: F401 - place's autograd: its import is part of the wait
     from numba import get_num_threads
 
     from solvers.splats import raster_diff as rd
