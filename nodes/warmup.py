@@ -9,13 +9,16 @@ first calls it. So :func:`start` runs a warm-up process (one, on the second core
 works through *jobs*, each a small run through the same calls and dtypes as a later
 stage, in the order the build needs them:
 
-- ``place``: a tiny placement (the differentiable rasterizer, forward and backward, and
-  torch), for a prompt's ``place`` (its kernels are needed after Stage I);
+- ``place``: the differentiable rasterizer's backward kernels, called directly with the
+  argument types placement passes them, for a prompt's ``place`` (no torch: importing it
+  here would not spare the build its own import). It runs no
+  forward kernel: Stage I's ``composite_image`` compiles the forward rasterizer in the
+  build meanwhile, and a second copy of it here cost the 2-core machine ~14 s of CPU;
 - ``simulate``: the scene's own ``lift`` and ``simulate`` (its objects, materials,
   colliders and preset, 2 frames): the solver kernels of exactly the solvers the scene
   uses, with its argument types (known after ``plan``; a scene file's ``simulate`` comes
   first, so it has no such job);
-- ``render``: a tiny render (the rasterizer, deformed Gaussians), for ``render``.
+- ``render``: a tiny render of deformed Gaussians with a shadow map, for ``render``.
 
 A job runs once: the side that claims it (an ``O_EXCL`` file in the warm-up's folder)
 runs it, the other skips it. A stage that needs a job's kernels calls :func:`wait` first:
@@ -62,6 +65,14 @@ def render_cache_is_cold() -> bool:
     return not _index_exists(raster_numba.finish_image)
 
 
+def shadow_cache_is_cold() -> bool:
+    """Whether the Numba cache holds no compiled shadow map yet (render's, not Stage I's:
+    the ``render`` job's own kernel: Stage I may have compiled the rasterizer already)."""
+    from solvers.splats import shading
+
+    return not _index_exists(shading._splat_coverage)
+
+
 def place_cache_is_cold() -> bool:
     """Whether the Numba cache holds no compiled differentiable rasterizer backward yet."""
     from solvers.splats import raster_diff
@@ -95,7 +106,7 @@ def _cold(job: str, tasks: Sequence[Any]) -> bool:
     if job == "place":
         return place_cache_is_cold()
     if job == "render":
-        return render_cache_is_cold()
+        return render_cache_is_cold() or shadow_cache_is_cold()
     return solvers_cache_is_cold(simulate_args(tasks)[2])
 
 
@@ -160,7 +171,12 @@ class Warmup:
         t0 = time.monotonic()
         while not _done(self.folder, job):
             if _claim(self.folder, job):
-                _finish(self.folder, job, "claimed by the stage")  # it compiles as it runs
+                # it compiles as it runs
+                _finish(
+                    self.folder,
+                    job,
+                    json.dumps({"result": "claimed by the stage", "pid": os.getpid()}),
+                )
                 return
             # Keep this core busy with a later stage's compile: the one needed last, so that
             # the warm-up goes on with the one needed next (a prompt: while place waits, this
@@ -250,12 +266,12 @@ def _finish(folder: Path, job: str, note: str) -> None:
 def run_job(folder: Path, job: str) -> None:
     """Run one claimed job and mark it done (a failure too: it only costs a later compile)."""
     global _IN_JOB
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     note = "ok"
     _IN_JOB = True
     try:
         if job == "place":
-            compile_place()
+            compile_backward()
         elif job == "simulate":
             with open(folder / "simulate.pkl", "rb") as f:
                 compile_simulate(*pickle.load(f))
@@ -265,7 +281,22 @@ def run_job(folder: Path, job: str) -> None:
         note = f"{type(exc).__name__}: {exc}"
     finally:
         _IN_JOB = False
-    _finish(folder, job, json.dumps({"wall_s": time.perf_counter() - t0, "result": note}))
+    t1 = time.perf_counter()
+    # the note is for reading (benchmarks/cold_start.py): who ran the job, its wall and CPU
+    _finish(
+        folder,
+        job,
+        json.dumps(
+            {
+                "wall_s": t1 - t0,
+                "cpu_s": time.process_time() - c0,
+                "t0": t0,
+                "t1": t1,
+                "pid": os.getpid(),
+                "result": note,
+            }
+        ),
+    )
 
 
 def serve(folder: str) -> None:
@@ -301,56 +332,70 @@ def compile_simulate(scene_dir: str, lift_params: dict, sim_params: dict) -> Non
         simulate.fn(ctx, lifted, None, None, **params)
 
 
-def compile_place() -> None:
-    """A tiny placement through ``solvers.compose`` with the dtypes ``nodes.place`` passes
-    (float64 splats, float32 images as stored): the Numba differentiable rasterizer's
-    forward and backward and torch's autograd around it."""
-    from solvers.compose import Settings, init_placement, optimise_placement, render_composite
+def compile_backward() -> None:
+    """The differentiable rasterizer's backward kernels with the argument types that
+    ``raster_torch.NumbaRasterize.backward`` passes them (C-contiguous float64 and int64
+    arrays, Python ints), called on an empty frame: what ``place``
+    compiles beyond the forward rasterizer, which it shares with Stage I's images (compiled
+    there, in the build; tests/spine/test_warmup.py checks that a placement after this job
+    compiles no backward signature)."""
+    from numba import get_num_threads
+
+    from solvers.splats import raster_diff as rd
+    from solvers.splats.raster_numba import TILE
+
+    W = H = 2 * TILE
+    n, n_tiles = 2, 4
+    i8, z = np.int64, np.zeros
+    pk, ib = z((0, rd.PK)), z((0, 4), i8)  # pack's (rows, PK) float64 and (rows, 4) int64
+    offsets, ids, n_used = z(n_tiles + 1, i8), z(0, i8), z(n_tiles, i8)  # bin_gaussians'
+    Tn, last = np.ones((H, W)), z((H, W), i8)  # forward_state's
+    gp = rd.raster_backward(pk, ib, offsets, ids, Tn, last, n_used, z((H, W, 3)), z((H, W)),
+                            z((H, W)), W, H, TILE, get_num_threads())  # fmt: skip
+    g2 = rd.reduce_pairs(gp, ids, z(0, i8), offsets, n_used, n)
+    means = np.array([[0.0, 0.0, 2.0], [0.1, 0.0, 2.0]])
+    scales = np.full((n, 3), 0.1)
+    quats = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    intr = np.array([20.0, 20.0, W / 2, H / 2])
+    rd.project_backward(means, scales, quats, np.eye(4), intr, W, H, z(n, i8), g2)
+
+
+def _tiny_splats(n: int = 16):
+    from nodes.background import splat_dataset
 
     rng = np.random.default_rng(0)
-    W = H = 24
-
-    def splats(n, centre, size):
-        return {
-            "position": centre + rng.uniform(-size, size, (n, 3)),
-            "scale": np.full((n, 3), size / 3),
-            "rotation": np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
-            "opacity": np.full(n, 0.9),
-            "color": rng.uniform(0.2, 0.8, (n, 3)),
-        }
-
-    G_b = splats(64, np.array([0.0, -0.5, 4.0]), 1.5)
-    G_f = [splats(32, np.zeros(3), 0.5)]
-    cam = {"fx": 30.0, "fy": 30.0, "cx": W / 2, "cy": H / 2, "width": W, "height": H,
-           "world_to_camera": np.eye(4)}  # fmt: skip
-    M_f = np.zeros((1, H, W), bool)
-    M_f[0, 8:16, 8:16] = True
-    D_bf = np.full((H, W), 4.0, np.float32)
-    S_true, P_true = np.array([0.3]), np.array([[0.0, 0.0, 3.0]])
-    I_bf = render_composite(G_b, G_f, S_true, P_true, cam, None)[0].astype(np.float32)
-    cfg = Settings(iters=4, patience=1)
-    S0, P0 = init_placement(G_f, M_f, D_bf, cam, None, bounds="mask", supports=[None])
-    res = optimise_placement(G_b, G_f, I_bf, M_f, cam, S0, P0, mode="sequential", D_bf=D_bf,
-                             camera_to_physics=None, supports=[None], settings=cfg)  # fmt: skip
-    render_composite(G_b, G_f, res.S, res.P, cam, None)
-
-
-def compile_render() -> None:
-    """One tiny render through the same calls and dtypes as nodes/render.py (float64
-    Gaussians from ``splat_dataset``, a tuple background), so the same signatures compile."""
-    from cp4d_graph.splats import Camera, deform_splats, look_at, render
-    from nodes.background import concat, splat_dataset
-
-    n = 16
-    rng = np.random.default_rng(0)
-    ds = splat_dataset(
+    return splat_dataset(
         rng.uniform(-0.1, 0.1, (n, 3)),
         np.full((n, 3), 0.02),
         np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)),
         np.full(n, 0.9),
         np.full((n, 3), 0.5),
     )
+
+
+def _tiny_camera():
+    from cp4d_graph.splats import Camera, look_at
+
+    return Camera.from_fov(45.0, 32, 32, look_at(np.array([0.0, 0.0, 1.0]), np.zeros(3)))
+
+
+def compile_render() -> None:
+    """One tiny render through the same calls and dtypes as nodes/render.py (float64
+    Gaussians from ``splat_dataset``, deformed, a tuple background, a shadow map), so the
+    same signatures compile."""
+    from cp4d_graph.splats import deform_splats, render
+    from nodes.background import concat
+    from solvers.splats.shading import shadow_coverage
+
+    ds = _tiny_splats()
+    n = ds.sizes["gaussian"]
     F = np.tile(np.eye(3), (n, 1, 1))
     ds = concat([ds, deform_splats(ds, F, ds["position"].values)])
-    cam = Camera.from_fov(45.0, 32, 32, look_at(np.array([0.0, 0.0, 1.0]), np.zeros(3)))
-    render(ds, cam, background=(1.0, 1.0, 1.0), allow_empty=True, validate=False)
+    render(ds, _tiny_camera(), background=(1.0, 1.0, 1.0), allow_empty=True, validate=False)
+    occ = np.arange(n)  # nodes/render.py passes fancy-indexed columns: C-contiguous copies
+    shadow_coverage(
+        *(ds[k].values[occ] for k in ("position", "scale", "rotation", "opacity")),
+        ds["position"].values[occ] - [0.0, 0.05, 0.0],
+        np.array([0.3, -1.0, 0.2]),
+        192,
+    )
