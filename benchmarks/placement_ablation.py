@@ -172,6 +172,12 @@ def main(argv=None) -> int:
 
 
 W, H = 64, 48  # the benchmark's reference resolution
+PRESET_RUN = "sequential (L-BFGS)"  # what the presets run (solver: lbfgs)
+# The resolution of "sequential no worse than joint", in metres: one step of the grid that
+# simulate stores positions on (2**-14 m, stored_decimals 4; docs/engine.md): the placed P
+# starts the trajectory, so a difference below it is not kept by the pipeline.  About 0.02 %
+# of the median object's size here, 0.0013 px at 64 x 48.
+RESOLUTION_M = 2.0**-14
 
 
 def summarise(rows: list, label: str) -> None:
@@ -203,6 +209,17 @@ def summarise(rows: list, label: str) -> None:
                      or r[a]["scale"] > r[b]["scale"] + tol]  # fmt: skip
             print(f"  worse (by > {tol:.1%} of size or of S) on {len(worse)} of {len(rows)} "
                   f"scenes: {worse}")  # fmt: skip
+        # In metres: the position error, and the scale error as the error of the object's
+        # size (S error x size), against one step of the stored position grid.
+        dpos = [r[a]["pos_m"] - r[b]["pos_m"] for r in rows]
+        dsize = [(r[a]["scale"] - r[b]["scale"]) * r["size_m"] for r in rows]
+        worse = [r["seed"] for r, p, q in zip(rows, dpos, dsize) if max(p, q) > RESOLUTION_M]
+        print(f"  worse by more than the stored position grid ({RESOLUTION_M * 1e6:.0f} um) in "
+              f"position or in size on {len(worse)} of {len(rows)} scenes: {worse}")  # fmt: skip
+        print(f"  per scene (seed: position, size difference in um, {a} minus {b}): " + ", ".join(
+            f"{r['seed']}: {p * 1e6:+.1f}, {q * 1e6:+.1f}" for r, p, q in zip(rows, dpos, dsize)))  # fmt: skip
+        print(f"  largest difference: position {max(dpos) * 1e6:+.1f} um, size "
+              f"{max(dsize) * 1e6:+.1f} um; smallest {min(dpos) * 1e6:+.1f} / {min(dsize) * 1e6:+.1f} um")  # fmt: skip
         if all(MINIMISER in r for r in rows):
             # Worse by more than the objective resolves: the gap exceeds the distance of the
             # objective's own minimum from the truth.
@@ -220,13 +237,16 @@ def summarise(rows: list, label: str) -> None:
             wall = [r[m]["wall_s"] for r in rows]
             print(f"{m}: loss evaluations (renders) median {np.median(it):.0f} (max {max(it)}), "
                   f"wall median {np.median(wall):.1f} s")  # fmt: skip
-    seq = [r["sequential"] for r in rows]
+    seq = [r[PRESET_RUN] for r in rows if PRESET_RUN in r]
+    if len(seq) < len(rows):
+        return
     ok = (
         np.median([s["pos_frac"] for s in seq]) <= 0.05
         and np.median([s["scale"] for s in seq]) <= 0.05
     )
-    print(f"target (sequential median position <= 5 % of size and scale <= 5 %, never worse than joint): "
-          f"medians {'met' if ok else 'NOT met'}; never worse: see the strict count above")  # fmt: skip
+    print(f"target ({PRESET_RUN}, the presets': median position <= 5 % of size and scale <= 5 %, "
+          f"never worse than joint): medians {'met' if ok else 'NOT met'}; never worse: see the "
+          f"counts above")  # fmt: skip
 
 
 if __name__ == "__main__":

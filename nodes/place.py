@@ -40,7 +40,10 @@ from solvers.errors import ConfigError
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "2"  # 2: the presets' blocks solved by L-BFGS (settings.place.solver), solver in meta
+# 3: the L-BFGS blocks keep their memory through a level, rounds go on until one lowers the
+# loss by less than rtol (sequential converges to joint's minimum); 2: the presets' blocks
+# solved by L-BFGS (settings.place.solver), solver in meta
+VERSION = "3"
 SPLAT_KEYS = ("position", "scale", "rotation", "opacity", "color")
 
 

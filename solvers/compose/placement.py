@@ -513,7 +513,7 @@ class Settings:
     depth_weight: float = 1.0  # weight of the masked relative-depth term (0: image only)
     margin: float = 0.5  # each object's loss region: its mask box grown by this x its size
     blur: tuple[float, ...] = (2.0, 0.0)  # coarse-to-fine rounds (Gaussian blur std, px)
-    rounds: int = 3  # sequential: (S, P) rounds per blur level, each block iters / (2 rounds)
+    rounds: int = 3  # sequential: each block's cap is iters / (2 rounds) (L-BFGS: rounds go on)
     bake_depth: float = 1.3  # G_b beyond this x the masks' far depth is pre-rendered (0: never)
     frame: str = "camera"  # sequential and joint: S, P as apparent size, ray, depth ("world": S, P)
     solver: str = "lbfgs"  # per block: "lbfgs" (quasi-Newton, strong-Wolfe line search) or "adam"
@@ -699,10 +699,18 @@ def optimise_placement(
     ``settings.solver`` "lbfgs" (the presets') solves each block by L-BFGS with a strong-Wolfe
     line search instead of Adam steps: the same budget counted in loss evaluations (renders),
     shared by the level's blocks (a block that converges early leaves its evaluations to the
-    next ones; rounds go on while the budget lasts).  Block coordinate descent with
-    Adam gives each parameter half the steps of joint and stops each block short of its
-    minimum; with a line search each block (S given P: one scalar per object) is solved to
-    near its minimum in a few evaluations.
+    next ones).  Sequential is then block coordinate descent to convergence: rounds of (S
+    with P fixed, then P with S fixed) until a round lowers the loss by less than rtol or the
+    budget is spent; each block keeps its own L-BFGS memory through the level (curvature
+    pairs of its own steps only, none across the other block's move) and ends when an
+    iteration lowers the loss by less than rtol, joint's rule too.  S and P are coupled
+    (the blocks' Hessian coupling, largest canonical correlation, is 0.8 at blur 2 and 0.5
+    at blur 0 on the ablation's seed 1), so a round only shrinks the error by a factor
+    (~0.65 at blur 2); with a fresh L-BFGS per block every block used its cap of 10 renders
+    and the budget ran out after about 6 rounds per level, short of joint's loss (sequential
+    worse than joint on 25 of 30 ablation scenes); with the kept memory a round costs 5-15.
+    Block coordinate descent with Adam gives each parameter half the steps of joint and
+    stops each block short of its minimum.
     ``D_bf`` adds the masked depth term (a single view cannot tell S from depth: (S, P) and
     (l S, c + l (P - c)) render alike, c the camera centre; the depth term and the supports
     break that).  ``supports[k]`` (a plane height, points, or the index of another object)
@@ -815,36 +823,58 @@ def optimise_placement(
             prev = val
         counts[name] = n
 
-    def run_block_lbfgs(name: str, free: list, blur: float, cap: int) -> int:
-        """L-BFGS with a strong-Wolfe line search on ``free`` (the other block fixed): every
-        loss evaluation (one render and its backward, what an Adam iteration costs) counts
-        against ``cap``; the block ends at the cap, or when its lowest loss has improved by
-        less than rtol (relative) over the last ``patience`` evaluations, at that lowest loss."""
+    def run_block_lbfgs(name: str, free: list, blur: float, cap: int, opt) -> int:
+        """L-BFGS iterations, each with a strong-Wolfe line search, on ``free`` (the other
+        block fixed), with the block's own quasi-Newton memory ``opt`` kept from round to round
+        of the level (its curvature pairs are differences of this block's gradient along this
+        block's steps: they stay valid when the other block moves; no pair spans that move).
+        Every loss evaluation (one render and its backward, what an Adam iteration costs)
+        counts against ``cap``.  The block ends at the cap, or when an iteration lowers its
+        lowest loss by less than rtol (relative), at that lowest loss."""
         stages.append(name)
-        opt = torch.optim.LBFGS(free, lr=1.0, max_iter=cap, max_eval=cap, history_size=10,
-                                tolerance_grad=0.0, tolerance_change=0.0,
-                                line_search_fn="strong_wolfe")  # fmt: skip
-        n, best, trail = 0, (np.inf, None), []
+        n, best = 0, (np.inf, None)
+        cache: dict = {}  # the block's evaluations: the next iteration starts at one of them
 
         def closure():
             nonlocal n, best
-            if n >= cap or (
-                len(trail) > st.patience
-                and trail[-st.patience - 1] - trail[-1] <= st.rtol * abs(trail[-st.patience - 1])
-            ):
+            key = b"".join(x.detach().numpy().tobytes() for x in (logS, dP))
+            if key in cache:  # already rendered at these parameters: no render, no count
+                val, grads = cache[key]
+                for x, g in zip(free, grads):
+                    x.grad = g.clone()
+                return torch.tensor(val, dtype=scene.dtype)
+            if n >= cap:
                 raise _Spent
             opt.zero_grad()
             loss = obj(*params(), blur=blur)
             loss.backward()
             n += 1
             val = record(loss, name)
+            cache[key] = (val, [x.grad.detach().clone() for x in free])
             if val < best[0]:
                 best = (val, [x.detach().clone() for x in free])
-            trail.append(best[0])
             return loss
 
+        state = opt.state[opt._params[0]]
+        if "d" in state:  # no curvature pair across the other block's move: zero last step
+            state["d"] = torch.zeros_like(state["d"])
+        else:  # a first step cut short by the budget saved no memory: start afresh
+            state.clear()
         try:
-            opt.step(closure)
+            while n < cap:
+                evals = n
+                before = best[0] if n else None  # None: the block's start, evaluated in step
+                opt.step(closure)
+                if n == evals:  # the memory's direction is no descent: forget it, once
+                    if state.get("n_iter", 0) > 1:
+                        state.clear()
+                        continue
+                    break
+                if before is None:
+                    before = losses[len(losses) - n]
+                first = state.get("n_iter", 0) <= 1  # the memory's first step is a small probe
+                if not first and before - best[0] <= st.rtol * abs(before):
+                    break
         except _Spent:
             pass
         if best[1] is not None:  # the lowest loss evaluated (a line search may end above it)
@@ -859,21 +889,27 @@ def optimise_placement(
     for blur in st.blur:
         if st.solver == "lbfgs":
             # The level's budget is shared: a block that converges early leaves its evaluations
-            # to the next blocks; rounds go on until the budget is spent or a round changes the
-            # loss by less than 10 rtol.
+            # to the next blocks; rounds (block coordinate descent) go on until the budget is
+            # spent or a round lowers the loss by less than rtol (relative), the tolerance that
+            # ends joint's block too.  Each block keeps its L-BFGS memory through the level.
+            frees = [([logS] if "S" in g else []) + ([dP] if "P" in g else []) for g in groups]
+            mem = [torch.optim.LBFGS(f, lr=1.0, max_iter=1, max_eval=10**9, history_size=10,
+                                     tolerance_grad=0.0, tolerance_change=0.0,
+                                     line_search_fn="strong_wolfe") for f in frees]  # fmt: skip
             used, r = 0, 0
             while used < st.iters:
                 start = len(losses)
-                for group in groups:
+                for group, free, opt in zip(groups, frees, mem):
                     if used >= st.iters:
                         break
                     tag = f"#{r + 1}" if R > 1 or r > 0 else ""
                     name = "+".join(group) + f"@blur{blur:g}" + tag
-                    free = ([logS] if "S" in group else []) + ([dP] if "P" in group else [])
-                    used += run_block_lbfgs(name, free, blur, min(block, st.iters - used))
+                    used += run_block_lbfgs(name, free, blur, min(block, st.iters - used), opt)
                 r += 1
+                if len(losses) == start:
+                    break
                 first, last = losses[start], min(losses[start:])
-                if abs(first - last) <= 10 * st.rtol * max(abs(first), 1e-30):
+                if first - last <= st.rtol * max(abs(first), 1e-30):
                     break
             continue
         opts = {id(x): torch.optim.Adam([x], lr=st.lr) for x in (logS, dP)}

@@ -194,3 +194,34 @@ def test_an_unknown_block_solver_is_refused_by_name(one_ball):
     with pytest.raises(ValueError, match="solver must be one of .*'newton'"):
         PL.optimise_placement(sc.G_b, sc.G_f, sc.I_bf, sc.M_f, sc.camera, sc.S, sc.P,
                               D_bf=sc.D_bf, settings=PL.Settings(solver="newton"))  # fmt: skip
+
+
+def test_sequential_ends_no_worse_than_joint_on_three_objects():
+    """The issue's "sequential is no worse than joint", on a box, a duck and a floating ball
+    at the draft budget (L-BFGS blocks): block coordinate descent (S with P fixed, then P)
+    run to convergence ends at joint's minimum.  Resolution: one step of the position grid
+    simulate stores (2**-14 m), in position and in size (S error x size).  A sequential that
+    stops early fails this: with a fresh L-BFGS per block (each at its cap of 10 renders)
+    it ended 0.24 mm off the duck's position and 28 % above joint's loss."""
+    from tests.placement.conftest import three_scene
+
+    sc = three_scene()
+    S0, P0 = PL.init_placement(sc.G_f, sc.M_f, sc.D_bf, sc.camera, supports=sc.supports)
+    out = {}
+    for mode in ("sequential", "joint"):
+        out[mode] = r = PL.optimise_placement(
+            sc.G_b, sc.G_f, sc.I_bf, sc.M_f, sc.camera, S0, P0, mode=mode, D_bf=sc.D_bf,
+            supports=sc.supports, settings=fast("lbfgs"), background=sc.background)  # fmt: skip
+        levels = np.array([r.stages[i].split("@blur")[1].split("#")[0] for i in r.stage])
+        assert all((levels == lv).sum() <= FAST.iters for lv in np.unique(levels))  # one budget
+    seq, joint = out["sequential"], out["joint"]
+    # Sequential stays sequential: every block frees S or P, never both, S first.
+    assert seq.stages[0].startswith("S@") and all(s[:2] in ("S@", "P@") for s in seq.stages)
+    sizes = np.array([size(sc, k) for k in range(3)])
+    err = {m: np.linalg.norm(r.P - sc.P, axis=1) for m, r in out.items()}
+    serr = {m: np.abs(r.S / sc.S - 1) * sizes for m, r in out.items()}
+    assert np.all(err["sequential"] <= err["joint"] + 2.0**-14), err
+    assert np.all(serr["sequential"] <= serr["joint"] + 2.0**-14), serr
+    # And in the objective: the fine level's lowest loss within 10 rtol of joint's.
+    fine = lambda r: r.loss[[r.stages[i].split("@")[1].startswith("blur0") for i in r.stage]]  # noqa: E731
+    assert fine(seq).min() <= fine(joint).min() * (1 + 10 * FAST.rtol)
