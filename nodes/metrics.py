@@ -28,8 +28,8 @@ colliders), so they are the same whichever solver produced the frames:
   x-z footprint and above its floor (fluid may slosh above the rim); outside at the end
   means beyond the footprint grown by half a particle spacing.
 - ``out_of_bounds_particles``: fluid particles that end on or beyond PBD's walls (the
-  scene's t = 0 bounds grown by a quarter of its size, ``runs.fluid_domain``): held by a
-  wall that is not in the scene.
+  scene's t = 0 bounds joined with each fluid's free-flight sweep, grown by a quarter of
+  that size, ``runs.fluid_domain``): held by a wall that is not in the scene.
 - ``substeps_<solver>`` of the simulation. Its ``wall_time_s`` and ``peak_rss_bytes`` are
   measurements, not functions of the key: they are in ``attrs`` (provenance), not data.
 - ``valid``: no NaN, energy_gain <= 5 %, max_penetration <= 5 mm (or one particle spacing),
@@ -50,7 +50,7 @@ from nodes.world import static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
-VERSION = "4"  # 4: leaked / out-of-bounds particles; 3: momentum_error per object; 2: volume flags, timings in attrs
+VERSION = "5"  # 5: PBD walls cover each fluid's free flight; 4: leaked / out-of-bounds particles; 3: momentum_error per object; 2: volume flags, timings in attrs
 ENERGY_GAIN_MAX = 0.05
 PENETRATION_MAX = 5e-3
 # A solid at rest keeps its volume to a few percent; a tenth still lost over the last
@@ -178,7 +178,7 @@ def metrics(
         np.nanmin(lift["spacing"].values) if np.isfinite(lift["spacing"].values).any() else np.inf
     )
     pen_limit = max(PENETRATION_MAX, float(spacing) if np.isfinite(spacing) else 0.0)
-    leaked, oob = leak_counts(sim, lift, objects, geometry, initial, ground)
+    leaked, oob = leak_counts(sim, lift, objects, geometry, initial, ground, materials, g)
     n_particles = (
         int(np.isfinite(sim["position"].values[-1]).all(axis=1).sum()) if "position" in sim else 0
     )
@@ -311,12 +311,13 @@ def _union(boxes):
     return np.min([b[0] for b in boxes], axis=0), np.max([b[1] for b in boxes], axis=0)
 
 
-def leak_counts(sim, lift, objects, geometry, initial, ground) -> tuple[int, int]:
+def leak_counts(
+    sim, lift, objects, geometry, initial, ground, materials, gravity
+) -> tuple[int, int]:
     """(leaked_particles, out_of_bounds_particles): see the module docstring."""
     if "position" not in sim:
         return 0, 0
     from nodes.runs import fluid_domain
-    from nodes.world import world_bounds
 
     x = sim["position"].values
     x0, x1 = x[0].astype(np.float64), x[-1].astype(np.float64)
@@ -335,7 +336,9 @@ def leak_counts(sim, lift, objects, geometry, initial, ground) -> tuple[int, int
     oob = 0
     fluid = np.asarray([geometry[n]["solver"] == "pbd" for n in objects])[owner]
     if fluid.any():
-        dlo, dhi = fluid_domain(*world_bounds(objects, geometry, initial), ground)
+        t = sim["time"].values
+        dlo, dhi = fluid_domain(objects, geometry, initial, materials, ground, gravity,
+                                float(t[-1] - t[0]))  # fmt: skip
         g = 0.5 * spacing[:, None]
         end = np.isfinite(x1).all(axis=1) & fluid
         side = [0, 2]

@@ -227,15 +227,73 @@ def run_rigid(world, names, n_frames: int, fps: int, record_track: bool) -> Run:
 # --- PBD -------------------------------------------------------------------------------
 
 
-def fluid_domain(
-    lo: np.ndarray, hi: np.ndarray, ground: dict | None
+def ballistic_sweep(
+    lo: np.ndarray, hi: np.ndarray, velocity, gravity, duration: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """PBD's walls: the scene's t = 0 bounds (every object, so containers count) grown by a
-    quarter of the scene size (at least 5 cm) on the sides and the top, with the floor on
-    the ground.  Fluid that would leave this box is clamped to it (documented behaviour)."""
-    size = float(np.max(hi - lo))
-    pad = max(0.25 * size, 0.05)
-    lo2, hi2 = lo - pad, hi + pad
+    """The box an AABB (lo, hi) sweeps in free flight over [0, T]: per axis the offset
+    v t + g t^2 / 2 is extreme at t = 0, at t = T or at its vertex t = -v / g."""
+    v = np.asarray(velocity, dtype=float)
+    g = np.asarray(gravity, dtype=float)
+    T = float(max(duration, 0.0))
+    ts = [np.zeros(3), np.full(3, T)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tv = np.where(g != 0.0, -v / g, 0.0)
+    ts.append(np.clip(tv, 0.0, T))
+    off = np.array([v * t + 0.5 * g * t * t for t in ts])
+    return np.asarray(lo, float) + off.min(axis=0), np.asarray(hi, float) + off.max(axis=0)
+
+
+def splash_spread(lo_y: float, velocity, gravity, duration: float, floor: float) -> float:
+    """How far a fluid can spread sideways on the floor after it lands: the fastest any of
+    it can move then, sqrt(|v0|^2 + 2 g drop) (all the energy it brings), times the time
+    left after its lowest point meets the floor (free flight from ``lo_y``). 0 unless
+    gravity is -y (the floor's normal)."""
+    g = np.asarray(gravity, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    if not (g[1] < 0.0 and g[0] == 0.0 and g[2] == 0.0):
+        return 0.0
+    gy = -float(g[1])
+    drop = max(float(lo_y) - floor, 0.0)
+    t_land = (v[1] + math.sqrt(v[1] ** 2 + 2.0 * gy * drop)) / gy
+    return math.sqrt(float(v @ v) + 2.0 * gy * drop) * max(float(duration) - t_land, 0.0)
+
+
+def fluid_domain(
+    objects, geometry, initial, materials, ground: dict | None, gravity, duration: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """PBD's walls: the scene's t = 0 bounds (every object, so containers count) joined
+    with the box each fluid sweeps in free flight over the clip (``ballistic_sweep`` of its
+    t = 0 box at its initial velocity, of an emitter's nozzle at its jet velocity) and, on
+    a ground, spread sideways by what it can splash after landing (``splash_spread``);
+    grown by a quarter of the flight's size (at least 5 cm) on the sides and the top, the
+    floor on the ground.  A thrown or dropped fluid so meets no wall in flight or when it
+    splashes (friction only slows what slides on).  Fluid that would leave this box is
+    clamped to it (documented behaviour); ``metrics`` counts what ends there."""
+    from nodes.world import world_bounds
+
+    lo, hi = world_bounds(objects, geometry, initial)
+    side = np.asarray(gravity, dtype=float) == 0.0
+    spread_lo, spread_hi = lo.copy(), hi.copy()
+    for n in objects:
+        if geometry[n]["solver"] != "pbd":
+            continue
+        blo, bhi = world_bounds([n], geometry, initial)
+        vels = [initial[n]["velocity"]]
+        em = (materials.get(n) or {}).get("emitter")
+        if em:
+            vels.append(em["velocity"])
+        for v in vels:
+            slo, shi = ballistic_sweep(blo, bhi, v, gravity, duration)
+            lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
+            if ground is not None:
+                r = splash_spread(blo[1], v, gravity, duration, ground["height"])
+                spread_lo = np.minimum(spread_lo, np.where(side, slo - r, slo))
+                spread_hi = np.maximum(spread_hi, np.where(side, shi + r, shi))
+    if ground is not None:  # the flight ends on the ground
+        lo[1] = max(lo[1], ground["height"])
+    pad = max(0.25 * float(np.max(hi - lo)), 0.05)
+    lo2 = np.minimum(lo, spread_lo) - pad
+    hi2 = np.maximum(hi, spread_hi) + pad
     if ground is not None:
         lo2[1] = ground["height"]
     return lo2, hi2

@@ -36,9 +36,10 @@ from nodes.world import shape_sdf, static_colliders
 if TYPE_CHECKING:  # xarray is imported where used: `cp4d` startup stays light
     import xarray as xr
 
+# 7: PBD walls cover each fluid's free flight (a thrown blob met a wall in frame 1);
 # 6: positions on an absolute 2**-14 grid, F on 2**-10, rigid sorts stable; 5: FC volume barrier,
 # det F <= 0 refused; 4: runs refine's Theta; 3: 16-bit mantissa storage; 2: body_com_offset
-VERSION = "6"
+VERSION = "7"
 
 
 def _n_frames(time: dict) -> int:
@@ -154,9 +155,8 @@ def simulate(
     if by["pbd"]:
         # Planned with the moving bodies at their initial poses; the track is attached after
         # the rigid run (planning only sizes the domain and checks budgets).
-        from nodes.world import world_bounds
-
-        domain = runs.fluid_domain(*world_bounds(objects, geometry, initial), ground)
+        duration = (n_frames - 1) / fps
+        domain = runs.fluid_domain(objects, geometry, initial, materials, ground, gravity, duration)
         pbd_plan = runs.plan_pbd(by["pbd"], lift, initial, materials, moving, None, gravity, n_frames, fps, preset,
                                  pbd, seed, domain)  # fmt: skip
     # 2. Run: rigid first (it drives the others), lockstep where rigid meets MPM.

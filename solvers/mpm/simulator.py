@@ -113,19 +113,31 @@ def plan_domain(
 
     Each object's box grows by its ballistic travel (|v0| T toward its velocity, g T^2 / 2
     along gravity) and by its own size sideways (spreading, toppling, bouncing), and the
-    union is cut to ``limits`` (the ground / box walls / a user box). Outside that, the
-    grid keeps ``bound + 1`` cells of boundary layer.
+    union is cut to ``limits`` (the ground / box walls / a user box). Against gravity (when
+    it lies along an axis) the travel is at most the rise its kinetic energy pays for,
+    |v0|^2 / (2 |g|), whatever bounces redirect (an undeformed body at t = 0 has no other
+    energy to spend): a snowball thrown up at 2 m/s is planned 0.5 m of headroom, not
+    v0_y T = 1.7 m. Outside that, the grid keeps ``bound + 1`` cells of boundary layer.
     """
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     T = float(duration)
+    g = np.asarray(gravity, float)
+    g_norm = float(np.linalg.norm(g))
+    up = np.zeros(3)  # the axis against gravity, where gravity lies along one
+    if g_norm > 0 and np.count_nonzero(g) == 1:
+        up = -np.sign(g)
     for (blo, bhi), v in zip(boxes, velocities, strict=True):
         v = np.asarray(v, float).reshape(-1, 3)
-        vmin = np.minimum(v.min(axis=0), 0.0)
-        vmax = np.maximum(v.max(axis=0), 0.0)
+        vmin = np.minimum(v.min(axis=0), 0.0) * T
+        vmax = np.maximum(v.max(axis=0), 0.0) * T
+        if up.any():
+            rise = float(np.max(np.einsum("ij,ij->i", v, v))) / (2.0 * g_norm)
+            vmax = np.where(up > 0, np.minimum(vmax, rise), vmax)
+            vmin = np.where(up < 0, np.maximum(vmin, -rise), vmin)
         size = float(np.max(bhi - blo))
-        olo = blo + vmin * T + 0.5 * np.minimum(gravity, 0.0) * T * T - size
-        ohi = bhi + vmax * T + 0.5 * np.maximum(gravity, 0.0) * T * T + size
+        olo = blo + vmin + 0.5 * np.minimum(g, 0.0) * T * T - size
+        ohi = bhi + vmax + 0.5 * np.maximum(g, 0.0) * T * T + size
         lo = np.minimum(lo, olo)
         hi = np.maximum(hi, ohi)
     if limits is not None:
