@@ -10,7 +10,8 @@ Backends (registry ``SEGMENT``, ``make_segment(settings)``):
   rule as the truth's coverage).
   The pixels are then matched to the plan's objects by colour (chromaticity, and a weak
   brightness term) and, for objects of like colour, by position (plan order from left to
-  right; an object stacked ``onto`` another lies above it); each object keeps its largest
+  right; an object stacked ``onto`` another lies above it, and where such objects touch the
+  cut between them runs across the image rows); each object keeps its largest
   connected piece(s) (``count``).
 - ``sam``: transformers ``SamModel`` + ``SamProcessor`` from a local folder, prompted with
   the box and the centre point of each changed region; among SAM's candidate masks the one
@@ -145,19 +146,26 @@ def _support(obj: Mapping) -> str | None:
 
 def _position_cost(centroids: np.ndarray, names: Sequence[str], objects: Mapping) -> np.ndarray:
     """(regions, objects) cost of the plan's layout: ground objects in plan order from left
-    to right; a stacked object above its support."""
+    to right; a stacked object above its support (regions ranked by image row, top first),
+    and a support of a stacked object below it.  Both are ranks in [0, 1], so that the
+    left-to-right term cannot outweigh the stacking."""
     base = [n for n in names if _support(objects[n]) is None]
     rank = {n: i for i, n in enumerate(base)}
     x = centroids[:, 1]
+    n_r = max(len(x) - 1, 1)
     order = np.argsort(np.argsort(x))  # region rank by image x
+    row = np.argsort(np.argsort(centroids[:, 0])) / n_r  # region rank by image y, top = 0
+    supports = {_support(objects[n]) for n in names}
     nb = max(len(base), 1)
     cost = np.zeros((len(centroids), len(names)))
     for k, n in enumerate(names):
         sup = _support(objects[n])
         if sup is None:
-            cost[:, k] = np.abs(order / max(len(x) - 1, 1) - rank[n] / max(nb - 1, 1))
+            cost[:, k] = np.abs(order / n_r - rank[n] / max(nb - 1, 1))
         else:  # stacked: rewards regions high in the image (small y)
-            cost[:, k] = centroids[:, 0] / max(centroids[:, 0].max(), 1.0)
+            cost[:, k] = row
+        if n in supports:  # it carries another of these objects: rewards low regions
+            cost[:, k] += 1.0 - row
     return cost
 
 
@@ -202,7 +210,10 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
             out[k] = np.isin(lab, keep + 1)
             continue
         if len(regions) < len(members):  # like-coloured objects that touch: split
-            lab, regions = _split_by_position(lab, regions, len(members))
+            # one stacked on another of the group: the cut runs across, between image rows
+            member_names = {names[k] for k in members}
+            rows = any(_support(objects[names[k]]) in member_names for k in members)
+            lab, regions = _split_by_position(lab, regions, len(members), rows=rows)
             cents = np.array(ndi.center_of_mass(np.ones_like(lab), lab, regions + 1)).reshape(-1, 2)
         pc = _position_cost(cents, [names[k] for k in members], objects)
         ri, ci = linear_sum_assignment(pc)
@@ -211,13 +222,21 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
     return out
 
 
-def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int):
+def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int, rows: bool = False):
     """Split the labelled regions into k by 2D k-means on pixel positions (seeded from
-    the x quantiles), for touching objects that colour cannot tell apart."""
+    the x quantiles), for touching objects that colour cannot tell apart. ``rows``: k-means
+    on the row alone (seeded from the y quantiles), for objects stacked on one another: a
+    brick on a slab is wider than tall in the image, so a 2D split would cut it in a left
+    and a right half."""
     sel = np.isin(lab, regions + 1)
     ys, xs = np.nonzero(sel)
-    X = np.stack([ys, xs], 1).astype(np.float64)
-    c = np.stack([np.full(k, ys.mean()), np.quantile(xs, (np.arange(k) + 0.5) / k)], 1)
+    q = (np.arange(k) + 0.5) / k
+    if rows:
+        X = np.stack([ys, np.zeros_like(xs)], 1).astype(np.float64)
+        c = np.stack([np.quantile(ys, q), np.zeros(k)], 1)
+    else:
+        X = np.stack([ys, xs], 1).astype(np.float64)
+        c = np.stack([np.full(k, ys.mean()), np.quantile(xs, q)], 1)
     for _ in range(20):
         a = np.argmin(((X[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
         c = np.stack([X[a == j].mean(0) if (a == j).any() else c[j] for j in range(k)])

@@ -24,7 +24,7 @@ from nodes.stage1.common import (
 
 @node(
     "segment",
-    version="2",
+    version="3",  # 3: like-coloured stacked objects that touch are split between rows
     when="stage1",
     cutoff=True,
     params={

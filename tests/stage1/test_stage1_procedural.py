@@ -321,3 +321,28 @@ def test_lift_foreground_imports_a_mesh_asset(two_object_store, tmp_path):
                 until=["lift_foreground"])  # fmt: skip
     err = rep.records["asset"]["stages"]["lift_foreground"]["error"]
     assert err["type"] == "ConfigError" and _sha(path) in err["message"]
+
+
+def test_like_coloured_stacked_objects_are_split_between_rows(tmp_path):
+    """physbench's multi_brick_on_slab (issue 15): a brick on a slab of the same colour
+    touch in the image and are wider than tall, so a 2D k-means cut them into a left and
+    a right half and place found the brick beside its support. Stacked, the cut runs
+    between image rows and the top piece is the brick."""
+    red = [0.8, 0.15, 0.1]
+    p = two_object_params(
+        96,
+        objects={
+            "slab": {"template": "box", "size_m": 0.3, "dims_m": [0.3, 0.06, 0.3], "color": red},
+            "brick": {"template": "box", "size_m": 0.22, "dims_m": [0.22, 0.066, 0.1056],
+                      "color": red, "relation": {"type": "onto", "target": "slab"}},
+        },
+    )  # fmt: skip
+    rep = build(PIPELINE, [Scene("stack", p, tmp_path)], tmp_path / "s", progress=False,
+                until=["segment", "stage1_truth"])  # fmt: skip
+    assert rep.ok, rep.records
+    arts = open_scene(tmp_path / "s", "stack")
+    M, Mt = arts["segment"]["M_f"].values, arts["stage1_truth"]["mask"].values
+    assert list(arts["segment"]["object"].values) == ["slab", "brick"]
+    assert np.nonzero(Mt[1])[0].mean() < np.nonzero(Mt[0])[0].mean()  # the truth: brick on top
+    assert np.nonzero(M[1])[0].mean() < np.nonzero(M[0])[0].mean()
+    assert iou(M[0], Mt[0]) >= 0.6 and iou(M[1], Mt[1]) >= 0.6
