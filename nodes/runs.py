@@ -243,19 +243,27 @@ def ballistic_sweep(
     return np.asarray(lo, float) + off.min(axis=0), np.asarray(hi, float) + off.max(axis=0)
 
 
-def splash_spread(lo_y: float, velocity, gravity, duration: float, floor: float) -> float:
-    """How far a fluid can spread sideways on the floor after it lands: the fastest any of
-    it can move then, sqrt(|v0|^2 + 2 g drop) (all the energy it brings), times the time
-    left after its lowest point meets the floor (free flight from ``lo_y``). 0 unless
-    gravity is -y (the floor's normal)."""
+def splash_spread(lo_y: float, hi_y: float, velocity, gravity, duration: float, floor: float,
+                  push: float = 0.0) -> float:  # fmt: skip
+    """How far a fluid can spread sideways on the floor after it lands: PBFSolver's own
+    speed bound (its reach inside a closed domain, solvers/pbd/solver.py ``_reach_domain``:
+    |v0| plus a full drop's speed sqrt(2 g (top - floor)) plus what the pushing effects
+    add) times the time left once its lowest point lands in free flight (before that the
+    ballistic sweep holds it). A splash sheet runs at about the drop's speed (physbench's
+    water blob at draft: 3 m/s from 0.48 m) and energy moves between particles, so the
+    impact speed alone is no bound. 0 unless gravity is -y."""
     g = np.asarray(gravity, dtype=float)
     v = np.asarray(velocity, dtype=float)
     if not (g[1] < 0.0 and g[0] == 0.0 and g[2] == 0.0):
         return 0.0
     gy = -float(g[1])
-    drop = max(float(lo_y) - floor, 0.0)
-    t_land = (v[1] + math.sqrt(v[1] ** 2 + 2.0 * gy * drop)) / gy
-    return math.sqrt(float(v @ v) + 2.0 * gy * drop) * max(float(duration) - t_land, 0.0)
+    T = max(float(duration), 0.0)
+    h0 = max(float(lo_y) - floor, 0.0)
+    t_land = (v[1] + math.sqrt(v[1] ** 2 + 2.0 * gy * h0)) / gy
+    speed = (
+        float(np.linalg.norm(v)) + math.sqrt(2.0 * gy * max(float(hi_y) - floor, 0.0)) + push * T
+    )
+    return speed * max(T - t_land, 0.0)
 
 
 def fluid_domain(
@@ -264,16 +272,19 @@ def fluid_domain(
     """PBD's walls: the scene's t = 0 bounds (every object, so containers count) joined
     with the box each fluid sweeps in free flight over the clip (``ballistic_sweep`` of its
     t = 0 box at its initial velocity, of an emitter's nozzle at its jet velocity) and, on
-    a ground, spread sideways by what it can splash after landing (``splash_spread``);
+    a ground, if it moves or starts in the air, spread sideways as far as it can splash
+    (``splash_spread``);
     grown by a quarter of the flight's size (at least 5 cm) on the sides and the top, the
     floor on the ground.  A thrown or dropped fluid so meets no wall in flight or when it
-    splashes (friction only slows what slides on).  Fluid that would leave this box is
-    clamped to it (documented behaviour); ``metrics`` counts what ends there."""
+    splashes (the grid covers only the particles, so distant walls cost nothing;
+    ``PBFSolver.plan`` still refuses a region of too many cells).  Fluid that would leave
+    this box is clamped to it (documented behaviour); ``metrics`` counts what ends there."""
     from nodes.world import world_bounds
 
     lo, hi = world_bounds(objects, geometry, initial)
     side = np.asarray(gravity, dtype=float) == 0.0
     spread_lo, spread_hi = lo.copy(), hi.copy()
+    ground_y = ground["height"] if ground is not None else -math.inf
     for n in objects:
         if geometry[n]["solver"] != "pbd":
             continue
@@ -285,8 +296,15 @@ def fluid_domain(
         for v in vels:
             slo, shi = ballistic_sweep(blo, bhi, v, gravity, duration)
             lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
-            if ground is not None:
-                r = splash_spread(blo[1], v, gravity, duration, ground["height"])
+            # A fluid at rest on the ground (a puddle, a column) gets no spread: at a thin
+            # puddle's particle spacing that region would pass PBFSolver's cell limit
+            # (docs/report.md, known failures: fluid_water_column).
+            moving = float(np.linalg.norm(v)) > 0.0 or blo[1] > ground_y + 1e-3
+            if ground is not None and moving:
+                m = materials.get(n) or {}
+                flow = float(np.linalg.norm(m.get("flow") or 0.0))
+                push = flow + float(m.get("turbulence") or 0.0) + 3.0 * float(m.get("noise") or 0.0)
+                r = splash_spread(blo[1], bhi[1], v, gravity, duration, ground["height"], push)
                 spread_lo = np.minimum(spread_lo, np.where(side, slo - r, slo))
                 spread_hi = np.maximum(spread_hi, np.where(side, shi + r, shi))
     if ground is not None:  # the flight ends on the ground

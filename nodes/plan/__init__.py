@@ -266,11 +266,18 @@ def stage1_params(p: dict, params: dict, backends: dict) -> dict[str, Any]:
       each stands on in I_bf ("ground" or an object): Stage I draws them at rest;
     - ``placement.start_offset``: where each object's motion starts relative to that pose
       (the plan's start height above its rest height, e.g. a drop height; x and z are
-      I_bf's), read by refine, simulate and metrics, not by place."""
+      I_bf's), read by refine, simulate and metrics, not by place.
+
+    A plan with nothing Stage I draws (an emitter alone: "juice pours onto the floor", its
+    fluid is not there at t = 0) has no Stage I view: there is no object to edit into I_b,
+    segment or place, so the scene runs as a scene file does (the plan's poses, the
+    ground's look for the background) instead of failing in the image editor."""
     from nodes.plan.layout import drawn, image_support, rest_heights, stage1_objects
 
     rest = rest_heights(p)
     names = drawn(p)
+    if not names:
+        return {"backends": dict(backends)}
     offsets = {}
     for n in names:
         dy = float(params["initial"][n]["position"][1]) - rest[n]

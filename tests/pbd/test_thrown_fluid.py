@@ -61,3 +61,18 @@ def test_thrown_blob_flies_freely_and_its_splash_meets_no_wall():
     for a in (0, 2):
         assert x[:, a].min() > lo[a] + g and x[:, a].max() < hi[a] - g
     assert x[:, 1].max() < hi[1] - g
+
+
+def test_a_resting_puddle_keeps_its_walls_and_a_dropped_blob_gets_its_splash_room():
+    objects = ["water"]
+    geometry = {"water": {"solver": "pbd", "shape": {"kind": "box", "extents": [0.3, 0.03, 0.3]}}}
+    initial = {"water": {"position": [0.0, 0.015, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0],
+                         "velocity": [0.0, 0.0, 0.0], "angular_velocity": [0.0, 0.0, 0.0]}}  # fmt: skip
+    lo, hi = fluid_domain(objects, geometry, initial, {}, {"height": 0.0}, G, 0.85)
+    np.testing.assert_allclose(hi - lo, [0.3 + 0.15, 0.03 + 0.075, 0.3 + 0.15])  # t = 0 + pad
+    # dropped from 0.25 m: it lands at t = 0.226 s and may then run at 3 m/s for 0.4 s
+    initial["water"]["position"] = [0.0, 0.265, 0.0]
+    lo, hi = fluid_domain(objects, geometry, initial, {}, {"height": 0.0}, G, 0.626)
+    t_land = np.sqrt(2 * 0.25 / 9.81)
+    reach = np.sqrt(2 * 9.81 * 0.28) * (0.626 - t_land)
+    assert hi[0] > 0.15 + reach and lo[2] < -0.15 - reach

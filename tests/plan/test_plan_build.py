@@ -223,3 +223,17 @@ def test_expand_failure_is_recorded_for_that_scene(tmp_path):
     assert f"{bad}:" in rec["error"]["message"] and "overlap" in rec["error"]["message"]
     assert rec["stages"]["plan"]["status"] == "ok"
     assert index(store, "fine")["status"] == "ok"
+
+
+def test_a_lone_emitter_has_no_stage1_view(tmp_path):
+    """physbench's fluid_juice_pour (issue 15): Stage I draws nothing for a lone emitter
+    (its fluid is not there at t = 0); with a Stage I view the image editor refused it
+    ("every object rests on another"). It now runs as a scene file does."""
+    path = prompt_file(tmp_path, "pour", "On a checkered floor, orange juice pours onto the floor.")
+    sc = expanded(tmp_path / "store", path)
+    p = sc.params
+    assert [o["template"] for o in p["plan"]["objects"].values()] == ["emitter"]
+    assert "stage1" not in p and "placement" not in p
+    # a drawn object keeps its view
+    path = prompt_file(tmp_path, "drop", "On a checkered floor, a red ball falls.")
+    assert list(expanded(tmp_path / "store2", path).params["stage1"]["objects"]) == ["ball"]
