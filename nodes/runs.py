@@ -272,8 +272,8 @@ def fluid_domain(
     """PBD's walls: the scene's t = 0 bounds (every object, so containers count) joined
     with the box each fluid sweeps in free flight over the clip (``ballistic_sweep`` of its
     t = 0 box at its initial velocity, of an emitter's nozzle at its jet velocity) and, on
-    a ground, if it moves or starts in the air, spread sideways as far as it can splash
-    (``splash_spread``);
+    a ground, if it moves or starts higher than its own size above it, spread sideways as
+    far as it can splash (``splash_spread``);
     grown by a quarter of the flight's size (at least 5 cm) on the sides and the top, the
     floor on the ground.  A thrown or dropped fluid so meets no wall in flight or when it
     splashes (the grid covers only the particles, so distant walls cost nothing;
@@ -296,10 +296,12 @@ def fluid_domain(
         for v in vels:
             slo, shi = ballistic_sweep(blo, bhi, v, gravity, duration)
             lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
-            # A fluid at rest on the ground (a puddle, a column) gets no spread: at a thin
-            # puddle's particle spacing that region would pass PBFSolver's cell limit
+            # A fluid at rest on or near the ground (a puddle, a column: within its own
+            # size above it, as place may leave a puddle a few cm up) gets no spread: at a
+            # thin puddle's particle spacing that region would pass PBFSolver's cell limit
             # (docs/report.md, known failures: fluid_water_column).
-            moving = float(np.linalg.norm(v)) > 0.0 or blo[1] > ground_y + 1e-3
+            size_n = float(np.max(bhi - blo))
+            moving = float(np.linalg.norm(v)) > 0.0 or blo[1] - ground_y > size_n
             if ground is not None and moving:
                 m = materials.get(n) or {}
                 flow = float(np.linalg.norm(m.get("flow") or 0.0))

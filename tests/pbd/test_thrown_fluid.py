@@ -70,9 +70,13 @@ def test_a_resting_puddle_keeps_its_walls_and_a_dropped_blob_gets_its_splash_roo
                          "velocity": [0.0, 0.0, 0.0], "angular_velocity": [0.0, 0.0, 0.0]}}  # fmt: skip
     lo, hi = fluid_domain(objects, geometry, initial, {}, {"height": 0.0}, G, 0.85)
     np.testing.assert_allclose(hi - lo, [0.3 + 0.15, 0.03 + 0.075, 0.3 + 0.15])  # t = 0 + pad
-    # dropped from 0.25 m: it lands at t = 0.226 s and may then run at 3 m/s for 0.4 s
-    initial["water"]["position"] = [0.0, 0.265, 0.0]
+    initial["water"]["position"] = [0.0, 0.055, 0.0]  # left 4 cm up (place): still at rest
+    lo, hi = fluid_domain(objects, geometry, initial, {}, {"height": 0.0}, G, 0.85)
+    np.testing.assert_allclose(hi[[0, 2]] - lo[[0, 2]], [0.3 + 0.15, 0.3 + 0.15])
+    # a 20 cm blob dropped from 0.25 m: it lands at t = 0.226 s, then may run at 3 m/s
+    geometry["water"]["shape"]["extents"] = [0.2, 0.2, 0.2]
+    initial["water"]["position"] = [0.0, 0.35, 0.0]
     lo, hi = fluid_domain(objects, geometry, initial, {}, {"height": 0.0}, G, 0.626)
     t_land = np.sqrt(2 * 0.25 / 9.81)
-    reach = np.sqrt(2 * 9.81 * 0.28) * (0.626 - t_land)
-    assert hi[0] > 0.15 + reach and lo[2] < -0.15 - reach
+    reach = np.sqrt(2 * 9.81 * 0.45) * (0.626 - t_land)
+    assert hi[0] > 0.1 + reach and lo[2] < -0.1 - reach
