@@ -302,6 +302,10 @@ def fluid_domain(
             # (docs/report.md, known failures: fluid_water_column).
             size_n = float(np.max(bhi - blo))
             moving = float(np.linalg.norm(v)) > 0.0 or blo[1] - ground_y > size_n
+            # An emitter's nozzle is a point: the room of its jet's full speed over the clip
+            # (physbench's juice pour: 3.9 m each side) passes the cell limit at the nozzle's
+            # spacing; it keeps the sweep of its jet (docs/report.md, open failures).
+            moving = moving and not em
             if ground is not None and moving:
                 m = materials.get(n) or {}
                 flow = float(np.linalg.norm(m.get("flow") or 0.0))

@@ -80,3 +80,13 @@ def test_a_resting_puddle_keeps_its_walls_and_a_dropped_blob_gets_its_splash_roo
     t_land = np.sqrt(2 * 0.25 / 9.81)
     reach = np.sqrt(2 * 9.81 * 0.45) * (0.626 - t_land)
     assert hi[0] > 0.1 + reach and lo[2] < -0.1 - reach
+
+
+def test_an_emitters_nozzle_gets_its_jets_sweep_but_no_splash_room():
+    objects = ["juice"]
+    geometry = {"juice": {"solver": "pbd", "shape": None}}
+    initial = {"juice": {"position": [0.0, 0.5, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0],
+                         "velocity": [0.0, 0.0, 0.0], "angular_velocity": [0.0, 0.0, 0.0]}}  # fmt: skip
+    em = {"juice": {"emitter": {"velocity": [0.0, -1.0, 0.0]}}}
+    lo, hi = fluid_domain(objects, geometry, initial, em, {"height": 0.0}, G, 1.2)
+    assert lo[1] == 0.0 and hi[0] - lo[0] < 0.5  # the jet's sweep down to the floor + pad
