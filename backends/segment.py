@@ -10,7 +10,8 @@ Backends (registry ``SEGMENT``, ``make_segment(settings)``):
   rule as the truth's coverage).
   The pixels are then matched to the plan's objects by colour (chromaticity, and a weak
   brightness term) and, for objects of like colour, by position (plan order from left to
-  right; an object stacked ``onto`` another lies above it); each object keeps its largest
+  right; an object stacked on another lies above it, and where such objects touch the
+  cut between them runs across the image rows); each object keeps its largest
   connected piece(s) (``count``).
 - ``sam``: transformers ``SamModel`` + ``SamProcessor`` from a local folder, prompted with
   the box and the centre point of each changed region; among SAM's candidate masks the one
@@ -205,7 +206,7 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
         if len(regions) < len(members):  # like-coloured objects that touch: split
             group_names = {names[k] for k in members}
             stacked = any(support_of(names[k], objects) in group_names for k in members)
-            lab, regions = _split_by_position(lab, regions, len(members), stacked)
+            lab, regions = _split_by_position(lab, regions, len(members), rows=stacked)
             cents = np.array(ndi.center_of_mass(np.ones_like(lab), lab, regions + 1)).reshape(-1, 2)
         pc = _position_cost(cents, [names[k] for k in members], objects)
         ri, ci = linear_sum_assignment(pc)
@@ -214,56 +215,26 @@ def assign_objects(mask: np.ndarray, image_bf: np.ndarray, names: Sequence[str],
     return out
 
 
-def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int, stacked: bool = False):
-    """Split the labelled regions into k, for touching objects that colour cannot tell apart:
-    a k-component Gaussian mixture on pixel positions (EM, full covariances), seeded from
-    the layout: the x quantiles for objects side by side, the y quantiles (top to bottom)
-    when one of them is stacked on another. Unlike k-means, whose boundaries bisect the
-    centres, the mixture's covariances and weights let a small object on a large one (a
-    block on a crate) keep its own compact blob instead of half of the union."""
+def _split_by_position(lab: np.ndarray, regions: np.ndarray, k: int, rows: bool = False):
+    """Split the labelled regions into k by k-means on pixel positions, for touching
+    objects that colour cannot tell apart: 2D, seeded from the x quantiles, for objects
+    side by side; ``rows``: on the image row alone, seeded from the y quantiles, for objects
+    stacked on one another (a brick on a slab is wider than tall in the image, so a 2D
+    split would cut the pair into a left and a right half)."""
     sel = np.isin(lab, regions + 1)
     ys, xs = np.nonzero(sel)
-    X = np.stack([ys, xs], 1).astype(np.float64)
     q = (np.arange(k) + 0.5) / k
-    if stacked:
-        mu = np.stack([np.quantile(ys, q), np.full(k, xs.mean())], 1)
+    if rows:
+        X = np.stack([ys, np.zeros_like(xs)], 1).astype(np.float64)
+        c = np.stack([np.quantile(ys, q), np.zeros(k)], 1)
     else:
-        mu = np.stack([np.full(k, ys.mean()), np.quantile(xs, q)], 1)
-    # Start from the hard k-means split of those seeds (a few sweeps), then EM.
-    for _ in range(5):
-        a = np.argmin(((X[:, None, :] - mu[None]) ** 2).sum(-1), axis=1)
-        mu = np.stack([X[a == j].mean(0) if (a == j).any() else mu[j] for j in range(k)])
-    R = np.eye(k)[a]
-    for _ in range(50):
-        w = R.sum(0) + 1e-9
-        mu = (R.T @ X) / w[:, None]
-        logp = np.empty((len(X), k))
-        for j in range(k):
-            d = X - mu[j]
-            C = (R[:, j, None] * d).T @ d / w[j] + np.eye(2)  # +1 px^2: never degenerate
-            Ci = np.linalg.inv(C)
-            logp[:, j] = (np.log(w[j] / len(X)) - 0.5 * np.log(np.linalg.det(C))
-                          - 0.5 * np.einsum("ni,ij,nj->n", d, Ci, d))  # fmt: skip
-        logp -= logp.max(1, keepdims=True)
-        Rn = np.exp(logp)
-        Rn /= Rn.sum(1, keepdims=True)
-        if np.abs(Rn - R).max() < 1e-4:
-            R = Rn
-            break
-        R = Rn
-    a = np.argmax(R, axis=1)
+        X = np.stack([ys, xs], 1).astype(np.float64)
+        c = np.stack([np.full(k, ys.mean()), np.quantile(xs, q)], 1)
+    for _ in range(20):
+        a = np.argmin(((X[:, None, :] - c[None]) ** 2).sum(-1), axis=1)
+        c = np.stack([X[a == j].mean(0) if (a == j).any() else c[j] for j in range(k)])
     out = np.zeros_like(lab)
     out[ys, xs] = a + 1
-    # Each component keeps its largest connected piece; stray pixels join the neighbour.
-    for j in range(k):
-        cl, n = ndi.label(out == j + 1)
-        if n > 1:
-            sizes = ndi.sum(np.ones_like(cl), cl, index=np.arange(1, n + 1))
-            out[(cl > 0) & (cl != int(np.argmax(sizes)) + 1)] = 0
-    lost = sel & (out == 0)
-    if lost.any():
-        _, (iy, ix) = ndi.distance_transform_edt(out == 0, return_indices=True)
-        out[lost] = out[iy[lost], ix[lost]]
     return out, np.arange(k)
 
 

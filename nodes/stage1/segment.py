@@ -24,7 +24,7 @@ from nodes.stage1.common import (
 
 @node(
     "segment",
-    version="3",  # 3: like-coloured touching objects split by a mixture, a stack top to bottom
+    version="3",  # 3: like-coloured stacked objects that touch split between rows, named by level
     when="stage1",
     cutoff=True,
     params={
