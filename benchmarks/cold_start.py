@@ -82,18 +82,11 @@ def profile(scene: str) -> None:
     )
     groups: dict[str, float] = {}
     for name, t, _ in rows:
-        g = name.split(".<locals>")[0].rsplit(".", 1)[0]
+        g = _group(name)
         groups[g] = groups.get(g, 0.0) + t
     for g, t in sorted(groups.items(), key=lambda kv: -kv[1]):
         print(f"| {g} | {t:.1f} | {t / max(total, 1e-9):.0%} |")
-    per: dict[str, list] = {}
-    for name, t, _ in rows:
-        per.setdefault(name, [0, 0.0])
-        per[name][0] += 1
-        per[name][1] += t
-    print("\n| function | compiles | s |\n|---|---|---|")
-    for name, (n, t) in sorted(per.items(), key=lambda kv: -kv[1][1])[:30]:
-        print(f"| {name} | {n} | {t:.2f} |")
+    print_function_table(rows, "", 30)
 
 
 # Runs in a child process against the checkout on its PYTHONPATH (the "before" checkout need
@@ -185,6 +178,19 @@ def _group(name: str) -> str:
     return name.split(".<locals>")[0].rsplit(".", 1)[0]
 
 
+def print_function_table(rows, title: str, top: int) -> None:
+    """The ``top`` functions by exclusive compile seconds, with their compile counts, from
+    (name, seconds, ...) rows, as a Markdown table under ``title``."""
+    per: dict[str, list] = {}
+    for name, t, *_ in rows:
+        acc = per.setdefault(name, [0, 0.0])
+        acc[0] += 1
+        acc[1] += t
+    print(f"\n{title}| function | compiles | s |\n|---|---|---|")
+    for name, (n, t) in sorted(per.items(), key=lambda kv: -kv[1][1])[:top]:
+        print(f"| {name} | {n} | {t:.2f} |")
+
+
 def stages_run(scene: str, srcs: list[Path], preset: str | None, dump: Path | None) -> None:
     results = []
     for src in srcs:
@@ -269,16 +275,7 @@ def stages_run(scene: str, srcs: list[Path], preset: str | None, dump: Path | No
         if max(ts) >= 0.2:
             row(f"compile {g}, s", lambda r, ts=ts: f"{ts[results.index(r)]:.1f}")
     for r in results:
-        per = {}
-        for name, t, _ in r["compiles"]:
-            per.setdefault(name, [0, 0.0])
-            per[name][0] += 1
-            per[name][1] += t
-        print(
-            f"\n{r['src']}: top compiles in `cp4d run`\n\n| function | compiles | s |\n|---|---|---|"
-        )
-        for name, (k, t) in sorted(per.items(), key=lambda kv: -kv[1][1])[:25]:
-            print(f"| {name} | {k} | {t:.2f} |")
+        print_function_table(r["compiles"], f"{r['src']}: top compiles in `cp4d run`\n\n", 25)
         _warm_report(r)
 
 
@@ -309,14 +306,7 @@ def _warm_report(r: dict) -> None:
             f"{'-' if cpu is None else f'{cpu:.1f}'} | "
             f"{sum(c[1] for c in inside):.1f} ({len(inside)}) |"
         )
-    per = {}
-    for name, t, _ in rows:
-        per.setdefault(name, [0, 0.0])
-        per[name][0] += 1
-        per[name][1] += t
-    print("\ntop compiles in the warm-up process\n\n| function | compiles | s |\n|---|---|---|")
-    for name, (k, t) in sorted(per.items(), key=lambda kv: -kv[1][1])[:25]:
-        print(f"| {name} | {k} | {t:.2f} |")
+    print_function_table(rows, "top compiles in the warm-up process\n\n", 25)
 
 
 def main() -> None:
